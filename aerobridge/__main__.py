@@ -1,0 +1,3 @@
+from aerobridge.cli import main
+
+main()

@@ -1,0 +1,85 @@
+"""Flight-layer value types: telemetry samples and setpoints, with units and frames in names."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from typing import Generic, TypeVar
+
+T = TypeVar("T")
+
+
+class FlightMode(str, enum.Enum):
+    """PX4 flight modes as the flight layer reports them."""
+
+    UNKNOWN = "unknown"
+    READY = "ready"
+    TAKEOFF = "takeoff"
+    HOLD = "hold"
+    MISSION = "mission"
+    RETURN_TO_LAUNCH = "return_to_launch"
+    LAND = "land"
+    OFFBOARD = "offboard"
+    POSCTL = "posctl"
+    ALTCTL = "altctl"
+    MANUAL = "manual"
+    OTHER = "other"
+
+
+@dataclass(frozen=True)
+class Stamped(Generic[T]):
+    """A telemetry value and the monotonic time (s) at which it was received."""
+
+    value: T
+    t_rx_s: float
+
+
+@dataclass(frozen=True)
+class Position:
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+    alt_rel_m: float  # above home
+
+
+@dataclass(frozen=True)
+class VelocityNedMeas:
+    north_m_s: float
+    east_m_s: float
+    down_m_s: float
+
+
+@dataclass(frozen=True)
+class Attitude:
+    roll_deg: float
+    pitch_deg: float
+    yaw_deg: float  # heading, clockwise from north
+
+
+@dataclass(frozen=True)
+class Battery:
+    voltage_v: float
+    remaining_percent: float  # 0..100
+
+
+@dataclass(frozen=True)
+class VelocityBody:
+    """Offboard setpoint in the body frame (FRD) with a yaw rate, as MAVSDK's VelocityBodyYawspeed."""
+
+    forward_m_s: float = 0.0
+    right_m_s: float = 0.0
+    down_m_s: float = 0.0
+    yawspeed_deg_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class VelocityNed:
+    """Offboard setpoint in local NED with an absolute yaw, as MAVSDK's VelocityNedYaw."""
+
+    north_m_s: float = 0.0
+    east_m_s: float = 0.0
+    down_m_s: float = 0.0
+    yaw_deg: float = 0.0
+
+
+Setpoint = VelocityBody | VelocityNed
