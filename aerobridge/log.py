@@ -78,6 +78,17 @@ class _ConsoleFilter:
         return event_dict
 
 
+class _CurrentStderr:
+    """Resolves ``sys.stderr`` at each write, so a replaced stream (test runners, CliRunner) that
+    is later closed never leaves the logger writing to a dead file."""
+
+    def write(self, text: str) -> int:
+        return sys.stderr.write(text)
+
+    def flush(self) -> None:
+        sys.stderr.flush()
+
+
 _writer: list[FlightLogWriter] = []
 
 
@@ -114,15 +125,21 @@ def configure_logging(
     structlog.configure(
         processors=processors,
         wrapper_class=structlog.make_filtering_bound_logger(logging.DEBUG),
-        logger_factory=structlog.PrintLoggerFactory(file=console or sys.stderr),
+        logger_factory=structlog.PrintLoggerFactory(
+            file=console if console is not None else _CurrentStderr()  # type: ignore[arg-type]
+        ),
         cache_logger_on_first_use=False,
     )
     return writer
 
 
 def get_logger(component: str) -> Any:
-    """A logger bound to a component name (``flight``, ``vision``, ``link``, ...)."""
-    return structlog.get_logger().bind(component=component)
+    """A logger bound to a component name (``flight``, ``vision``, ``link``, ...).
+
+    Lazy: a module-level logger created at import, before ``configure_logging`` ran, still
+    follows the configuration in force when it logs (else it would print to stdout).
+    """
+    return structlog.get_logger(component=component)
 
 
 def read_flight_log(path: Path) -> Iterator[dict[str, Any]]:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import sys
 import time
 from pathlib import Path
 from typing import NoReturn
@@ -45,5 +44,5 @@ def setup_logging(cfg: AppConfig, name: str, flight_log: Path | None = None) -> 
     if flight_log is None:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         flight_log = cfg.log.flight_log_dir / f"{name}-{stamp}-{os.getpid()}.jsonl"
-    configure_logging(cfg.log.level, flight_log, console=sys.stderr)
+    configure_logging(cfg.log.level, flight_log)
     return flight_log

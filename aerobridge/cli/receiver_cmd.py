@@ -1,1 +1,128 @@
-"""Commands of this module are added by its subsystem (see apps.py)."""
+"""`aerobridge receiver request`: ask the EBS for a battery and follow the handoff conversation."""
+
+from __future__ import annotations
+
+import asyncio
+import secrets
+from pathlib import Path
+
+import typer
+
+from aerobridge.cli.apps import receiver_app
+from aerobridge.cli.common import ConfigOption, fail, load_config_or_exit, setup_logging
+from aerobridge.clock import MonotonicClock
+from aerobridge.config import AppConfig
+from aerobridge.link.conversation import (
+    Completed,
+    HandoffOutcome,
+    ReceiverConversation,
+    Rejected,
+    StatusSample,
+)
+from aerobridge.link.errors import KeyFileError, LinkError, TransportError
+from aerobridge.link.factory import build_session
+from aerobridge.link.messages import BatteryRequest, Urgency
+from aerobridge.link.session import SystemWallClock
+from aerobridge.link.standins import StaticReceiverPorts
+
+EXIT_DELIVERED = 0
+EXIT_FAILED = 1
+EXIT_REJECTED = 3
+
+
+def _parse_position(text: str) -> tuple[float, float, float]:
+    try:
+        lat, lon, alt = (float(p) for p in text.split(","))
+    except ValueError:
+        fail(f"--position {text!r}: expected LAT,LON,ALT_AMSL (degrees, degrees, metres)")
+    return lat, lon, alt
+
+
+@receiver_app.command("request")
+def request(
+    config: Path | None = ConfigOption,
+    position: str = typer.Option(
+        ..., "--position", help="LAT,LON,ALT_AMSL of this drone (until the vehicle is wired in)"
+    ),
+    heading_deg: float = typer.Option(0.0, "--heading", help="Heading, deg from north"),
+    h_acc_m: float = typer.Option(1.0, "--h-acc", help="Horizontal accuracy (m, 1 sigma)"),
+    v_acc_m: float = typer.Option(2.0, "--v-acc", help="Vertical accuracy (m, 1 sigma)"),
+    battery_percent: float = typer.Option(15.0, "--battery-percent"),
+    battery_voltage_v: float = typer.Option(14.2, "--battery-voltage"),
+    urgency: str = typer.Option("low", "--urgency", help="routine | low | critical"),
+    ebs: int | None = typer.Option(
+        None, "--ebs", help="EBS system id (default link.peer_system_id)"
+    ),
+    system_id: int | None = typer.Option(None, "--system-id", help="Default: mission.system_id"),
+    request_id: int | None = typer.Option(None, "--request-id", help="Default: random"),
+    linger_s: float = typer.Option(2.0, "--linger", min=0.0, help="Keep acking after the end"),
+) -> None:
+    """Send a battery request, wait for the EBS's verdict, follow the handoff to its outcome.
+
+    Exit code 0 on a delivered battery, 3 when the EBS rejects, 1 on abort or link loss.
+    """
+    cfg = load_config_or_exit(config)
+    setup_logging(cfg, "receiver-request")
+    lat, lon, alt = _parse_position(position)
+    try:
+        level = Urgency[urgency.upper()]
+    except KeyError:
+        fail(f"--urgency {urgency!r}: expected routine, low or critical")
+    sysid = system_id if system_id is not None else cfg.mission.system_id
+    try:
+        req = BatteryRequest(
+            request_id=request_id or secrets.randbelow(2**32 - 1) + 1,
+            receiver_system_id=sysid,
+            lat_deg=lat,
+            lon_deg=lon,
+            alt_amsl_m=alt,
+            h_acc_m=h_acc_m,
+            v_acc_m=v_acc_m,
+            heading_deg=heading_deg % 360.0,
+            battery_percent=battery_percent,
+            battery_voltage_v=battery_voltage_v,
+            urgency=level,
+        )
+    except ValueError as err:
+        fail(f"invalid request: {err}")
+    sample = StatusSample(lat_deg=lat, lon_deg=lon, alt_amsl_m=alt, heading_deg=req.heading_deg)
+    ebs_sysid = ebs if ebs is not None else cfg.link.peer_system_id
+    if ebs_sysid == sysid:
+        fail(f"this drone and the EBS both have system id {sysid} (set mission.system_id)")
+    if ebs_sysid not in cfg.link.fleet_system_ids:
+        fail(
+            f"EBS system id {ebs_sysid} is not in link.fleet_system_ids; its frames would be rejected"
+        )
+    try:
+        outcome = asyncio.run(_run(cfg, sysid, ebs_sysid, req, sample, linger_s))
+    except (KeyFileError, TransportError) as err:
+        fail(str(err))
+    except LinkError as err:
+        fail(str(err), code=EXIT_FAILED)
+    typer.echo(f"outcome: {outcome}")
+    if isinstance(outcome, Completed):
+        raise typer.Exit(EXIT_DELIVERED)
+    raise typer.Exit(EXIT_REJECTED if isinstance(outcome, Rejected) else EXIT_FAILED)
+
+
+async def _run(
+    cfg: AppConfig,
+    sysid: int,
+    ebs_sysid: int,
+    req: BatteryRequest,
+    sample: StatusSample,
+    linger_s: float,
+) -> HandoffOutcome:
+    clock = MonotonicClock()
+    wall = SystemWallClock()
+    session = build_session(cfg.link, sysid, clock=clock, wall=wall)
+    # No vehicle or payload board yet (the mission issue wires them in): stand-ins.
+    ports = StaticReceiverPorts(sample, clock, wall)
+    async with session:
+        typer.echo(f"request {req.request_id}: system {sysid} -> EBS {ebs_sysid}")
+        conv = ReceiverConversation(
+            session, cfg.link, ports, ebs_sysid, progress=lambda p: typer.echo(f"  {p}")
+        )
+        outcome = await conv.run(req)
+        await clock.sleep(linger_s)  # keep acking the EBS's last retransmissions
+    return outcome

@@ -1,1 +1,214 @@
-"""Commands of this module are added by its subsystem (see apps.py)."""
+"""`aerobridge sim` (the full simulated handoff), `sim experiment approaches`,
+`sim scenario-schema`, and the top-level `aerobridge report`."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from aerobridge.cli.apps import app, sim_app
+from aerobridge.cli.common import fail
+
+experiment_app = typer.Typer(help="The paper's downwash experiments on the simulated dynamics.")
+sim_app.add_typer(experiment_app, name="experiment")
+
+_EXTERNAL_HELP = (
+    "Fly two external MAVLink vehicles (e.g. PX4 SITL instances 0 and 1) instead of the built-in "
+    "world: EBS_URL RECEIVER_URL are the apps' MAVSDK connection strings, e.g. "
+    "udpin://0.0.0.0:14540 udpin://0.0.0.0:14541"
+)
+
+
+@sim_app.callback(invoke_without_command=True)
+def sim(
+    ctx: typer.Context,
+    seed: int | None = typer.Option(None, "--seed", min=0, help="Override the scenario's seed"),
+    wind_mps: float | None = typer.Option(None, "--wind-mps", min=0.0, help="Steady wind, m/s"),
+    gust_mps: float | None = typer.Option(None, "--gust-mps", min=0.0, help="Gust sigma, m/s"),
+    receiver_distance_m: float | None = typer.Option(
+        None, "--receiver-distance-m", min=1.0, help="Receiver this far north of the EBS start"
+    ),
+    scenario: Annotated[
+        Path | None, typer.Option("--scenario", help="Scenario YAML (scenarios/)")
+    ] = None,
+    external_vehicles: tuple[str, str] | None = typer.Option(
+        None, "--external-vehicles", help=_EXTERNAL_HELP
+    ),
+    camera_mavlink: str = typer.Option(
+        "udpin:0.0.0.0:14550",
+        "--camera-mavlink",
+        help="With --external-vehicles: the pymavlink URL the camera reads both poses from",
+    ),
+    report: Annotated[
+        Path, typer.Option("--report", help="Run directory: configs, flight logs, the report")
+    ] = Path("runs/sim"),
+    calibration: Annotated[
+        Path | None,
+        typer.Option("--calibration", help="EBS camera calibration file (both camera and app)"),
+    ] = None,
+    board: Annotated[
+        Path | None, typer.Option("--board", help="Receiver board YAML (both camera and app)")
+    ] = None,
+    timeout_s: float | None = typer.Option(None, "--timeout-s", min=1.0, help="Wall-clock limit"),
+    free_ports: bool = typer.Option(
+        False, "--free-ports", help="Pick free UDP ports instead of PX4 SITL's 14540/14541"
+    ),
+    as_json: bool = typer.Option(False, "--json", help="Last stdout line: the JSON summary"),
+) -> None:
+    """Run the full two-drone handoff in simulation; exit code 0 when a battery is delivered."""
+    if ctx.invoked_subcommand is not None:
+        return
+    from aerobridge.log import configure_logging
+    from aerobridge.sim.orchestrate import SimOptions, SimRunError, run_sim
+    from aerobridge.sim.scenario import Scenario, ScenarioError, load_scenario, with_overrides
+
+    try:
+        sc = load_scenario(scenario) if scenario is not None else Scenario()
+        sc = with_overrides(sc, seed, wind_mps, gust_mps, receiver_distance_m)
+    except ScenarioError as err:
+        fail(str(err))
+    except ValueError as err:
+        fail(f"bad option: {err}")
+    if timeout_s is not None:
+        sc = sc.model_copy(update={"timeout_s": timeout_s})
+    report.mkdir(parents=True, exist_ok=True)
+    configure_logging("warning", report / f"sim-{time.strftime('%Y%m%d-%H%M%S')}.jsonl")
+    opts = SimOptions(
+        scenario=sc,
+        run_dir=report,
+        external_vehicles=external_vehicles,
+        camera_mavlink_url=camera_mavlink,
+        free_ports=free_ports,
+        calibration_file=calibration,
+        board_file=board,
+        progress=lambda line: typer.echo(line, err=True),
+    )
+    for path in (calibration, board):
+        if path is not None and not path.is_file():
+            fail(f"{path}: no such file")
+    try:
+        result = asyncio.run(run_sim(opts))
+    except SimRunError as err:
+        fail(str(err), code=1)
+    except OSError as err:
+        fail(f"cannot set up the simulation: {err}", code=1)
+    s = result.summary
+    typer.echo(
+        f"outcome: {s['outcome']}  report: {result.report}  wall: {s.get('wall_s')} s", err=True
+    )
+    if as_json:
+        typer.echo(json.dumps(s, separators=(",", ":")))
+    raise typer.Exit(result.exit_code)
+
+
+@sim_app.command("scenario-schema")
+def scenario_schema() -> None:
+    """Print the scenario document's JSON schema."""
+    from aerobridge.sim.scenario import scenario_json_schema
+
+    typer.echo(json.dumps(scenario_json_schema(), indent=2))
+
+
+@experiment_app.command("approaches")
+def approaches(
+    iterations: int = typer.Option(50, "--iterations", "-n", min=1, help="Per trajectory"),
+    seed: int = typer.Option(0, "--seed", min=0),
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Write plots and results.json here")
+    ] = None,
+    quick: bool = typer.Option(False, "--quick", help="3 iterations, no height sweep (tests)"),
+    as_json: bool = typer.Option(False, "--json", help="Last stdout line: the results as JSON"),
+) -> None:
+    """Fly H-V, H-H, V-V and V-H and report the receiver's displacement (paper, Figure 14b),
+    plus the downwash model's thrust-change sweep (Figure 6b)."""
+    from aerobridge.sim.experiment import (
+        ranking,
+        reproduces_paper,
+        run_approaches,
+        run_heights,
+        thrust_sweep,
+    )
+
+    n = 3 if quick else iterations
+    stats = run_approaches(n, seed)
+    typer.echo(
+        f"{'trajectory':<11}{'mean [m]':>10}{'std [m]':>10}{'max [m]':>10}{'max overlap':>13}"
+    )
+    for s in stats:
+        typer.echo(
+            f"{s.approach:<11}{s.mean_m:>10.3f}{s.std_m:>10.3f}{s.max_m:>10.3f}{s.max_overlap:>13.0%}"
+        )
+    order = ranking(stats)
+    ok = reproduces_paper(stats)
+    typer.echo(f"ranking (highest first): {' > '.join(order)}; paper's ranking reproduced: {ok}")
+    separations = (0.15, 0.30, 0.45, 0.60)
+    sweep = thrust_sweep(separations)
+    typer.echo("thrust change [gF] of the lower propeller (model), by alt between propellers:")
+    typer.echo(f"{'overlap':<9}" + "".join(f"{100 * a:>8.0f}cm" for a in separations))
+    for overlap, loss in sweep.items():
+        typer.echo(f"{overlap:<9.0%}" + "".join(f"{v:>10.0f}" for v in loss))
+    heights = [] if quick else run_heights(seed=seed)
+    if heights:
+        typer.echo(
+            "EBS right above, receiver mean displacement: "
+            + ", ".join(f"{h:.1f} m: {d:.3f} m" for h, d in heights)
+        )
+    results = {
+        "iterations": n,
+        "seed": seed,
+        "approaches": {
+            s.approach: {
+                "mean_m": s.mean_m,
+                "std_m": s.std_m,
+                "max_m": s.max_m,
+                "max_overlap": s.max_overlap,
+                "displacements_m": s.displacements_m,
+            }
+            for s in stats
+        },
+        "ranking": order,
+        "reproduces_paper": ok,
+        "thrust_change_gf": {f"{k:.2f}": v for k, v in sweep.items()},
+        "separations_m": list(separations),
+        "heights": [{"separation_m": h, "mean_displacement_m": d} for h, d in heights],
+    }
+    if out is not None:
+        from aerobridge.report.experiment_figures import (
+            approaches_figure,
+            heights_figure,
+            thrust_sweep_figure,
+        )
+
+        out.mkdir(parents=True, exist_ok=True)
+        approaches_figure(stats, out / "approaches.png")
+        thrust_sweep_figure(separations, sweep, out / "thrust_sweep.png")
+        if heights:
+            heights_figure(heights, out / "heights.png")
+        (out / "results.json").write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+        typer.echo(f"plots and results in {out}", err=True)
+    if as_json:
+        typer.echo(json.dumps(results, separators=(",", ":")))
+
+
+@app.command("report")
+def report_cmd(
+    logs: Annotated[
+        list[Path], typer.Argument(help="JSON-lines flight logs (and a sim truth log)")
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Output directory")] = Path("runs/report"),
+) -> None:
+    """Write an HTML report (index.html) and summary.json from flight logs, real or simulated."""
+    from aerobridge.report.html import write_report
+
+    missing = [p for p in logs if not p.is_file()]
+    if missing:
+        fail(f"{missing[0]}: no such flight log")
+    index, _ = write_report(logs, out)
+    typer.echo(str(index))
+    sys.stdout.flush()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field
 
 from aerobridge.config.base import Section
@@ -11,14 +13,38 @@ class FlightConfig(Section):
     connection_url: str = Field(
         "udpin://0.0.0.0:14540", description="MAVSDK connection string of the flight controller"
     )
+    component_type: Literal["companion_computer", "ground_station"] = Field(
+        "companion_computer",
+        description="MAVLink identity MAVSDK takes; a companion computer's STATUSTEXT shows in QGC",
+    )
+    mavlink_system_id: int | None = Field(
+        None,
+        ge=1,
+        le=255,
+        description="Own MAVLink system id; None keeps MAVSDK's default (companion: 1). "
+        "Set it to the autopilot's sysid (PX4 SITL instance i: i+1) so QGC files our texts "
+        "under that vehicle",
+    )
+    mavlink_component_id: int | None = Field(
+        None, ge=1, le=255, description="Own MAVLink component id; None keeps MAVSDK's default"
+    )
     connect_timeout_s: float = Field(20.0, gt=0)
     ready_timeout_s: float = Field(60.0, gt=0)
     command_timeout_s: float = Field(10.0, gt=0)
     takeoff_altitude_m: float = Field(5.0, gt=0, le=120, description="Above home")
+    takeoff_tolerance_m: float = Field(
+        0.5, gt=0, description="takeoff() returns once this close to the target altitude"
+    )
     goto_tolerance_m: float = Field(1.0, gt=0)
     goto_timeout_s: float = Field(120.0, gt=0)
     setpoint_stale_s: float = Field(
         0.3, gt=0, description="Watchdog: no fresh setpoint for this long -> zero velocity, hold"
     )
+    setpoint_brake_s: float = Field(
+        0.5,
+        ge=0,
+        description="Watchdog: after tripping, command zero velocity this long, then HOLD",
+    )
+    watchdog_period_s: float = Field(0.05, gt=0, le=1.0, description="Watchdog check interval")
     telemetry_stale_s: float = Field(1.0, gt=0, description="Older telemetry counts as lost")
     connection_lost_s: float = Field(3.0, gt=0, description="No heartbeat for this long -> lost")

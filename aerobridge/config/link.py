@@ -3,13 +3,76 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from aerobridge.config.base import Section
 
 
 class LinkConfig(Section):
-    url: str = Field("udp://127.0.0.1:14600", description="Link transport URL")
+    url: str = Field(
+        "udp://127.0.0.1:14600",
+        description=(
+            "Link transport: udp://BIND_HOST:BIND_PORT (datagrams) or serial:DEVICE_OR_PYSERIAL_URL"
+            " (a telemetry radio; e.g. serial:/dev/ttyUSB0, serial:socket://host:port)"
+        ),
+    )
+    peer_address: str | None = Field(
+        None,
+        description="UDP HOST:PORT to send to; None: reply to where verified frames came from",
+    )
+    broadcast: bool = Field(False, description="Allow sending to a broadcast peer_address")
+    serial_baud: int = Field(57600, gt=0, description="Serial link baud rate")
     key_file: Path = Field(Path("fleet.key"), description="32-byte fleet signing key (mode 0600)")
+    key_permissions: Literal["fail", "warn"] = Field(
+        "fail", description="A key file readable by group/others: refuse to load, or only warn"
+    )
+    state_file: Path = Field(
+        Path("link-state.json"),
+        description="Persisted signing timestamps, so a restart cannot be used to replay",
+    )
+    fleet_system_ids: list[int] = Field(
+        default_factory=lambda: [1, 2],
+        min_length=1,
+        description="MAVLink system ids of the fleet; frames from any other id are rejected",
+    )
+    peer_system_id: int = Field(
+        1, ge=1, le=255, description="The EBS's system id (used by the receiver to address it)"
+    )
+    component_id: int = Field(191, ge=1, le=255, description="MAV_COMP_ID_ONBOARD_COMPUTER")
+    signing_link_id: int = Field(0, ge=0, le=255, description="MAVLink 2 signing link id")
+    payload_type: int = Field(
+        32900, ge=32768, le=65535, description="TUNNEL payload_type (private range)"
+    )
+    new_stream_window_s: float = Field(
+        60.0, gt=0, description="A new signing stream may start at most this far in the past"
+    )
+    reorder_window_s: float = Field(
+        0.5,
+        ge=0,
+        description="Accept a frame this much older than its stream's newest if not seen before"
+        " (0: MAVLink's strict increasing rule, where any reordering is a loss)",
+    )
     peer_lost_s: float = Field(3.0, gt=0)
+    ping_interval_s: float = Field(0.5, gt=0, description="Keep-alive / RTT / clock-skew probe")
+    ack_timeout_s: float = Field(0.2, gt=0, description="First retry after this long")
+    retry_backoff: float = Field(1.6, ge=1.0, description="Retry interval growth factor")
+    retry_max_interval_s: float = Field(1.0, gt=0)
+    command_deadline_s: float = Field(8.0, gt=0, description="Give up on an unacked command")
+    status_rate_hz: float = Field(5.0, ge=5.0, le=10.0, description="Receiver status stream rate")
+    verify_timeout_s: float = Field(10.0, gt=0, description="Receiver: wait for accept/reject")
+    handoff_timeout_s: float = Field(600.0, gt=0, description="Whole handoff, request to complete")
+    open_lead_s: float = Field(1.5, gt=0, description="EBS: open_at this far after commit")
+    max_clock_skew_s: float = Field(
+        0.25, gt=0, description="Receiver refuses open_at if |skew| + RTT/2 exceeds this"
+    )
+    battery_timeout_s: float = Field(20.0, gt=0, description="Slides open -> battery received")
+
+    @field_validator("fleet_system_ids")
+    @classmethod
+    def _valid_ids(cls, ids: list[int]) -> list[int]:
+        for sysid in ids:
+            if not 1 <= sysid <= 255:
+                raise ValueError(f"system id {sysid} is outside 1..255")
+        return ids

@@ -1,24 +1,211 @@
-"""Mission settings: handoff geometry, tolerances, timeouts (the missions issue owns this)."""
+"""Mission settings: handoff geometry, tolerances, control gains, safety limits, timeouts.
+
+Every default a user would tune lives here, with its unit in the field name. The lock tolerance
+defaults are the paper's (position within 2 cm, yaw within 2 deg, held for 0.5 s) or tighter.
+"""
 
 from __future__ import annotations
 
-from pydantic import Field
+from typing import Literal
+
+from pydantic import Field, model_validator
 
 from aerobridge.config.base import Section
 
+HandoffSideName = Literal["back", "front", "left", "right"]
+
 
 class HandoffGeometryConfig(Section):
+    side: HandoffSideName = Field("back", description="Receiver side the EBS serves from")
     vertical_separation_m: float = Field(0.5, gt=0, description="EBS above receiver at handoff")
     horizontal_separation_m: float = Field(
         0.5, gt=0, description="EBS across from receiver at handoff (45 deg, ~50 % rotor overlap)"
     )
     standoff_distance_m: float = Field(2.5, gt=0, description="V-H approach standoff")
     standoff_extra_altitude_m: float = Field(2.0, ge=0, description="Above handoff height")
+    search_extra_altitude_m: float = Field(
+        0.5,
+        ge=0,
+        description="The low standoff, close-in and search fly this far above the handoff height: "
+        "with both drones' GPS heights off by up to a metre, at the handoff height itself the "
+        "receiver may be level with the 45 deg camera and out of its view; 0: the paper's "
+        "literal V-H (the lock then descends vertically before closing in)",
+    )
+    standoff_tolerance_m: float = Field(
+        0.3, gt=0, description="Reach the low standoff point this closely before closing in"
+    )
+    acquire_distance_m: float = Field(
+        1.0,
+        gt=0,
+        description="Horizontal distance at which the close-in stops and the marker must be in "
+        "view (the 45 deg camera sees the receiver from about 1.5 m in at 0.5 m above)",
+    )
+
+
+class SafetyConfig(Section):
+    keepout_radius_m: float = Field(
+        0.40,
+        gt=0,
+        description="Horizontal radius of the column over (and under) the receiver the EBS never "
+        "enters; must be less than the handoff horizontal separation",
+    )
+    keepout_margin_m: float = Field(0.05, ge=0, description="Planner clearance beyond the radius")
+    keepout_lookahead_s: float = Field(
+        0.5, gt=0, description="A setpoint is refused if it would reach the keep-out in this time"
+    )
+    near_radius_m: float = Field(3.0, gt=0, description="Inside this distance speeds are capped")
+    near_speed_m_s: float = Field(0.5, gt=0, description="Horizontal speed cap near the receiver")
+    near_vertical_speed_m_s: float = Field(0.3, gt=0, description="Vertical cap near the receiver")
+    vision_stale_s: float = Field(
+        0.3, gt=0, description="No accepted vision pose for this long -> zero velocity, hold"
+    )
+    lock_lost_abort_s: float = Field(
+        2.0, gt=0, description="No accepted vision pose for this long while locked -> abort"
+    )
+    battery_abort_percent: float = Field(
+        25.0, ge=0, le=100, description="In the air below this -> abort and return"
+    )
+
+
+class LockGainsConfig(Section):
+    """Body-velocity lock law: v = v_receiver + kp * error, saturated and rate limited."""
+
+    kp_position_1_s: float = Field(1.2, gt=0)
+    kp_yaw_1_s: float = Field(1.5, gt=0)
+    max_horizontal_speed_m_s: float = Field(0.5, gt=0)
+    max_vertical_speed_m_s: float = Field(0.3, gt=0)
+    max_yaw_rate_deg_s: float = Field(30.0, gt=0)
+    max_accel_m_s2: float = Field(1.5, gt=0, description="Setpoint rate limit")
+    max_yaw_accel_deg_s2: float = Field(90.0, gt=0)
+
+
+class ApproachGainsConfig(Section):
+    """Waypoint tracking in offboard (close-in, search, go-round, back-off)."""
+
+    kp_position_1_s: float = Field(1.5, gt=0)
+    kp_yaw_1_s: float = Field(1.2, gt=0)
+    max_horizontal_speed_m_s: float = Field(0.8, gt=0)
+    max_vertical_speed_m_s: float = Field(0.5, gt=0)
+    max_yaw_rate_deg_s: float = Field(45.0, gt=0)
+    max_accel_m_s2: float = Field(1.5, gt=0)
+    max_yaw_accel_deg_s2: float = Field(120.0, gt=0)
+    waypoint_tolerance_m: float = Field(0.10, gt=0)
+
+
+class FilterConfig(Section):
+    vision_position_std_m: float = Field(0.01, gt=0, description="Per-pose position noise")
+    vision_yaw_std_deg: float = Field(1.0, gt=0)
+    receiver_accel_std_m_s2: float = Field(0.3, gt=0, description="Process noise: receiver drift")
+    receiver_yaw_rate_std_deg_s: float = Field(3.0, gt=0)
+    status_velocity_std_m_s: float = Field(0.15, gt=0, description="Receiver's own velocity")
+    gate_chi2: float = Field(16.0, gt=0, description="Mahalanobis gate for a vision pose (3 dof)")
+    yaw_gate_deg: float = Field(15.0, gt=0)
+    reset_after_rejects: int = Field(8, ge=1, description="Consecutive rejects -> re-initialise")
+    confirm_poses: int = Field(5, ge=1, description="Accepted poses before a track is confirmed")
+    history_s: float = Field(1.0, gt=0, description="Own-pose history for latency compensation")
+
+
+class SearchConfig(Section):
+    """Coarse search when the marker is not in view at the acquisition point: first a yaw sweep
+    there, then a grid of candidate receiver positions around the reported one (its GPS), each
+    looked at from ``handoff.acquire_distance_m`` out, swept from the handoff side and then from
+    the other sides (``control.approach.search_route``)."""
+
+    yaw_sweep_deg: float = Field(35.0, ge=0, description="Sweep +-this about the bearing")
+    yaw_sweep_steps: int = Field(1, ge=0, description="Steps on each side")
+    dwell_s: float = Field(0.3, gt=0, description="Look this long at each point and heading")
+    pattern_step_m: float = Field(
+        0.8, gt=0, description="Grid spacing: about the width the camera covers at that range"
+    )
+    pattern_radius_m: float = Field(
+        2.4, ge=0, description="Cover receiver positions this far from the reported one (GPS)"
+    )
+    sides: int = Field(
+        4, ge=1, le=8, description="Sweep from the handoff side, then from the others in turn"
+    )
+    max_attempts: int = Field(1, ge=1, description="Whole search patterns before giving up")
+
+
+class VerificationConfig(Section):
+    """Whether the EBS may serve a request (the fleet is ``link.fleet_system_ids``)."""
+
+    max_range_m: float = Field(1500.0, gt=0, description="Receiver distance from the EBS home")
+    cruise_speed_m_s: float = Field(5.0, gt=0, description="For the round-trip energy estimate")
+    consumption_percent_per_min: float = Field(4.0, gt=0)
+    handoff_budget_min: float = Field(3.0, ge=0, description="Time near the receiver, budgeted")
+    reserve_percent: float = Field(30.0, ge=0, le=100)
+    max_wind_m_s: float = Field(4.0, gt=0, description="The paper's validated wind")
+
+
+class TimeoutsConfig(Section):
+    request_wait_s: float = Field(1.0e9, gt=0, description="EBS idle: wait for requests")
+    takeoff_s: float = Field(60.0, gt=0)
+    transit_s: float = Field(600.0, gt=0)
+    descend_s: float = Field(60.0, gt=0)
+    acquire_s: float = Field(600.0, gt=0, description="Close-in plus the whole search")
+    lock_s: float = Field(90.0, gt=0)
+    handoff_s: float = Field(60.0, gt=0)
+    prepare_s: float = Field(5.0, gt=0, description="Two-phase commit: wait for READY")
+    received_s: float = Field(8.0, gt=0, description="After dispense: wait for IR confirmation")
+    backoff_s: float = Field(30.0, gt=0)
+    return_s: float = Field(900.0, gt=0)
+
+
+class EbsMissionConfig(Section):
+    control_rate_hz: float = Field(20.0, gt=0, le=200)
+    max_deliveries_per_sortie: int = Field(3, ge=1, le=3, description="Magazine of three")
+    open_delay_s: float = Field(1.0, gt=0, description="COMMIT -> both slides open this later")
+    backoff_up_m: float = Field(1.0, ge=0)
+    backoff_out_m: float = Field(1.5, ge=0)
+    go_round_threshold_deg: float = Field(25.0, gt=0, description="Off-side by more -> go round")
+    go_round_radius_m: float = Field(1.0, gt=0, description="Arc radius when going round")
+    go_round_step_deg: float = Field(15.0, gt=0, description="Carrot step along the arc")
+    vertical_first_tolerance_m: float = Field(
+        0.10, gt=0, description="Lock: reach the handoff height within this before closing in"
+    )
+    status_period_s: float = Field(0.5, gt=0, description="EBS heartbeat to the receiver")
+    abort_safe_state: Literal["returning", "holding_clear"] = Field(
+        "returning", description="After a handoff abort in the air: return, or hold clear"
+    )
+
+
+class ReceiverMissionConfig(Section):
+    """The receiver's side (the EBS it asks is ``link.peer_system_id``)."""
+
+    request_retry_s: float = Field(1.0, gt=0)
+    request_attempts: int = Field(10, ge=1)
+    status_period_s: float = Field(0.2, gt=0)
+    steady_speed_m_s: float = Field(0.15, gt=0, description="Holding steadily: slower than this")
+    steady_s: float = Field(1.0, gt=0, description="... for this long")
+    ready_wait_s: float = Field(3.0, gt=0, description="Wait this long to become steady")
+    service_timeout_s: float = Field(900.0, gt=0, description="Accepted -> handoff done")
+    after_handoff: Literal["hold", "return"] = Field("hold", description="Then hold or RTL")
 
 
 class MissionConfig(Section):
     system_id: int = Field(1, ge=1, le=255, description="This drone's MAVLink system id")
     handoff: HandoffGeometryConfig = Field(default_factory=HandoffGeometryConfig)
-    lock_tolerance_m: float = Field(0.02, gt=0)
-    lock_yaw_tolerance_deg: float = Field(2.0, gt=0)
-    lock_hold_s: float = Field(0.5, gt=0)
+    lock_tolerance_m: float = Field(0.02, gt=0, le=0.02, description="Paper: within 2 cm")
+    lock_yaw_tolerance_deg: float = Field(2.0, gt=0, le=2.0, description="Paper: within 2 deg")
+    lock_hold_s: float = Field(0.5, ge=0.5, description="Paper: held for 0.5 s")
+    safety: SafetyConfig = Field(default_factory=SafetyConfig)
+    lock_gains: LockGainsConfig = Field(default_factory=LockGainsConfig)
+    approach_gains: ApproachGainsConfig = Field(default_factory=ApproachGainsConfig)
+    filter: FilterConfig = Field(default_factory=FilterConfig)
+    search: SearchConfig = Field(default_factory=SearchConfig)
+    verification: VerificationConfig = Field(default_factory=VerificationConfig)
+    timeouts: TimeoutsConfig = Field(default_factory=TimeoutsConfig)
+    ebs: EbsMissionConfig = Field(default_factory=EbsMissionConfig)
+    receiver: ReceiverMissionConfig = Field(default_factory=ReceiverMissionConfig)
+
+    @model_validator(mode="after")
+    def _keepout_leaves_handoff_legal(self) -> MissionConfig:
+        reach = self.safety.keepout_radius_m + self.safety.keepout_margin_m
+        if reach >= self.handoff.horizontal_separation_m:
+            raise ValueError(
+                "safety.keepout_radius_m + keepout_margin_m must be less than "
+                "handoff.horizontal_separation_m, or the handoff pose is inside the keep-out"
+            )
+        if self.ebs.go_round_radius_m <= reach:
+            raise ValueError("ebs.go_round_radius_m must be outside the keep-out")
+        return self

@@ -38,3 +38,19 @@ class OffboardDeactivated(FlightError):
 
 class StaleTelemetry(FlightError):
     """A telemetry stream has not been heard from for longer than allowed."""
+
+
+class InvalidConnectionUrl(FlightError, ValueError):
+    """The connection string is not one MAVSDK accepts (scheme, address or port)."""
+
+
+class ConnectFailed(FlightError):
+    """MAVSDK could not open the connection (port already bound, serial device missing, ...)."""
+
+
+class OffboardNotActive(FlightError):
+    """A setpoint was given while offboard control was not started."""
+
+
+class WatchdogTripped(OffboardDeactivated):
+    """Our setpoint watchdog ended offboard: the caller supplied no fresh setpoint in time."""

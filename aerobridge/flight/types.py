@@ -83,3 +83,26 @@ class VelocityNed:
 
 
 Setpoint = VelocityBody | VelocityNed
+
+
+@dataclass(frozen=True)
+class Health:
+    """The autopilot's pre-flight checks, as MAVSDK derives them from SYS_STATUS and HOME_POSITION."""
+
+    global_position_ok: bool
+    local_position_ok: bool
+    home_position_ok: bool
+    armable: bool
+
+
+class StatusSeverity(enum.IntEnum):
+    """MAVLink MAV_SEVERITY of a STATUSTEXT (0 = emergency ... 7 = debug)."""
+
+    EMERGENCY = 0
+    ALERT = 1
+    CRITICAL = 2
+    ERROR = 3
+    WARNING = 4
+    NOTICE = 5
+    INFO = 6
+    DEBUG = 7

@@ -23,7 +23,16 @@ class Frame:
 class BoardPose:
     """The receiver's board in the camera frame: p_cam = R_cam_board @ p_board + t_cam_board_m.
 
-    ``covariance`` is 6x6 over (tx, ty, tz [m], rx, ry, rz [rad], rotation vector perturbation).
+    ``covariance`` is 6x6 over (tx, ty, tz [m], rx, ry, rz [rad], rotation vector perturbation:
+    R_true = exp(r) @ R_cam_board).
+
+    The trailing fields (with defaults) were added by the pipeline: ``mode`` is "coarse" when
+    the pose comes from one marker (the 70 mm one at range) and "fine" when from several;
+    ``ambiguity_ratio`` is the reprojection cost of the best pose rotated more than 5 deg away
+    over the chosen one's (large: unambiguous; near 1: a possible IPPE flip);
+    ``detected_ids`` are all ids the detector reported, ``rejected_ids`` those left out as
+    outliers (not on the board, duplicate, or inconsistent); ``used_roi`` tells whether the
+    frame was searched in a tracked window.
     """
 
     t_capture_s: float
@@ -34,3 +43,8 @@ class BoardPose:
     covariance: npt.NDArray[np.float64]
     reprojection_error_px: float
     stage_ms: dict[str, float] = field(default_factory=dict)
+    mode: str = "fine"
+    ambiguity_ratio: float = float("inf")
+    detected_ids: tuple[int, ...] = ()
+    rejected_ids: tuple[int, ...] = ()
+    used_roi: bool = False

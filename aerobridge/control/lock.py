@@ -1,0 +1,113 @@
+"""The lock controller: body velocity and yaw rate toward a target pose, saturated and rate limited.
+
+v_ned = v_feedforward + kp * (p_target - p_ebs); horizontal speed saturated as a vector (so the
+direction is kept), vertical separately; yaw rate = kp_yaw * yaw error, saturated. The change per
+step is limited (acceleration and yaw acceleration) so a jump in the estimate never becomes a jerk.
+The NED velocity is turned into body forward/right with the EBS's current yaw, as the paper drives
+with vel_x / vel_y / yaw_rate.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from aerobridge.flight.types import VelocityBody
+from aerobridge.geometry import Vec3, wrap_deg
+
+
+@dataclass(frozen=True)
+class LockGains:
+    kp_position_1_s: float = 1.2
+    kp_yaw_1_s: float = 1.5
+    max_horizontal_speed_m_s: float = 0.5
+    max_vertical_speed_m_s: float = 0.3
+    max_yaw_rate_deg_s: float = 30.0
+    max_accel_m_s2: float = 1.5
+    max_yaw_accel_deg_s2: float = 90.0
+
+
+def ned_to_body(v_ned_m_s: Vec3, yaw_deg: float) -> tuple[float, float, float]:
+    c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+    return (
+        c * float(v_ned_m_s[0]) + s * float(v_ned_m_s[1]),
+        -s * float(v_ned_m_s[0]) + c * float(v_ned_m_s[1]),
+        float(v_ned_m_s[2]),
+    )
+
+
+def body_to_ned(cmd: VelocityBody, yaw_deg: float) -> Vec3:
+    c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+    return np.array(
+        [
+            c * cmd.forward_m_s - s * cmd.right_m_s,
+            s * cmd.forward_m_s + c * cmd.right_m_s,
+            cmd.down_m_s,
+        ]
+    )
+
+
+def saturate_ned(v_ned_m_s: Vec3, max_h_m_s: float, max_v_m_s: float) -> Vec3:
+    v = np.asarray(v_ned_m_s, dtype=np.float64).copy()
+    h = math.hypot(v[0], v[1])
+    if h > max_h_m_s:
+        v[0:2] *= max_h_m_s / h
+    v[2] = max(-max_v_m_s, min(max_v_m_s, v[2]))
+    return v
+
+
+def _clamp(x: float, lim: float) -> float:
+    return max(-lim, min(lim, x))
+
+
+def rate_limit(
+    cmd: VelocityBody,
+    prev: VelocityBody | None,
+    dt_s: float,
+    max_accel_m_s2: float,
+    max_yaw_accel_deg_s2: float,
+) -> VelocityBody:
+    if prev is None or dt_s <= 0:
+        return cmd
+    dv = np.array(
+        [
+            cmd.forward_m_s - prev.forward_m_s,
+            cmd.right_m_s - prev.right_m_s,
+            cmd.down_m_s - prev.down_m_s,
+        ]
+    )
+    n = float(np.linalg.norm(dv))
+    lim = max_accel_m_s2 * dt_s
+    if n > lim:
+        dv *= lim / n
+    dyaw = _clamp(cmd.yawspeed_deg_s - prev.yawspeed_deg_s, max_yaw_accel_deg_s2 * dt_s)
+    return VelocityBody(
+        prev.forward_m_s + float(dv[0]),
+        prev.right_m_s + float(dv[1]),
+        prev.down_m_s + float(dv[2]),
+        prev.yawspeed_deg_s + dyaw,
+    )
+
+
+def lock_command(
+    p_target_ned_m: Vec3,
+    yaw_target_deg: float,
+    p_ebs_ned_m: Vec3,
+    yaw_ebs_deg: float,
+    v_feedforward_ned_m_s: Vec3,
+    gains: LockGains,
+    prev: VelocityBody | None,
+    dt_s: float,
+) -> VelocityBody:
+    """One step of the law. ``prev`` is the last command sent (None on the first step)."""
+    err = np.asarray(p_target_ned_m, dtype=np.float64) - np.asarray(p_ebs_ned_m, dtype=np.float64)
+    v = np.asarray(v_feedforward_ned_m_s, dtype=np.float64) + gains.kp_position_1_s * err
+    v = saturate_ned(v, gains.max_horizontal_speed_m_s, gains.max_vertical_speed_m_s)
+    fwd, right, down = ned_to_body(v, yaw_ebs_deg)
+    yaw_rate = _clamp(
+        gains.kp_yaw_1_s * wrap_deg(yaw_target_deg - yaw_ebs_deg), gains.max_yaw_rate_deg_s
+    )
+    cmd = VelocityBody(fwd, right, down, yaw_rate)
+    return rate_limit(cmd, prev, dt_s, gains.max_accel_m_s2, gains.max_yaw_accel_deg_s2)

@@ -1,0 +1,78 @@
+"""MAVSDK telemetry objects -> flight-layer types. Pure; reads attributes only, imports no mavsdk.
+
+MAVSDK's structs report "unknown" as NaN (position before a fix, battery without a monitor);
+those pass through as NaN so the caller can tell a missing value from a zero.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from aerobridge.flight.types import (
+    Attitude,
+    Battery,
+    FlightMode,
+    Health,
+    Position,
+    VelocityNedMeas,
+)
+
+_MODE_BY_NAME = {mode.name: mode for mode in FlightMode}
+
+
+def flight_mode(raw: Any) -> FlightMode:
+    """MAVSDK's telemetry FlightMode enum (by name) -> ours; modes we do not use become OTHER."""
+    name = getattr(raw, "name", str(raw))
+    return _MODE_BY_NAME.get(name, FlightMode.OTHER)
+
+
+def position(raw: Any) -> Position:
+    return Position(
+        lat_deg=float(raw.latitude_deg),
+        lon_deg=float(raw.longitude_deg),
+        alt_amsl_m=float(raw.absolute_altitude_m),
+        alt_rel_m=float(raw.relative_altitude_m),
+    )
+
+
+def velocity_ned(raw: Any) -> VelocityNedMeas:
+    return VelocityNedMeas(
+        north_m_s=float(raw.north_m_s), east_m_s=float(raw.east_m_s), down_m_s=float(raw.down_m_s)
+    )
+
+
+def attitude(raw: Any) -> Attitude:
+    return Attitude(
+        roll_deg=float(raw.roll_deg), pitch_deg=float(raw.pitch_deg), yaw_deg=float(raw.yaw_deg)
+    )
+
+
+def battery(raw: Any) -> Battery:
+    return Battery(voltage_v=float(raw.voltage_v), remaining_percent=float(raw.remaining_percent))
+
+
+def health(raw: Any) -> Health:
+    return Health(
+        global_position_ok=bool(raw.is_global_position_ok),
+        local_position_ok=bool(raw.is_local_position_ok),
+        home_position_ok=bool(raw.is_home_position_ok),
+        armable=bool(raw.is_armable),
+    )
+
+
+def heading_deg(raw: Any) -> float:
+    return float(raw.heading_deg)
+
+
+def readiness_failures(h: Health | None) -> list[str]:
+    """The unmet pre-flight checks, in the order an integrator would fix them."""
+    if h is None:
+        return ["no health telemetry received"]
+    failures = []
+    if not h.global_position_ok:
+        failures.append("global position not ok")
+    if not h.home_position_ok:
+        failures.append("home position not ok")
+    if not h.armable:
+        failures.append("not armable")
+    return failures

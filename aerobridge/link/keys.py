@@ -1,0 +1,110 @@
+"""Fleet signing keys on disk, and the persisted signing timestamps.
+
+A key file holds the 32-byte secret as 64 hex characters (one line), written with mode 0600.
+The state file (JSON) holds the last transmitted timestamp and the last accepted timestamp per
+incoming stream; it is written atomically (temp file + rename) so a crash leaves the old state.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import stat
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from aerobridge.link.errors import KeyFileError
+from aerobridge.log import get_logger
+
+KEY_BYTES = 32
+
+StreamKey = tuple[int, int, int]  # (link_id, system id, component id), as MAVLink 2 signing
+
+
+def generate_key() -> bytes:
+    return secrets.token_bytes(KEY_BYTES)
+
+
+def write_key_file(path: Path, key: bytes, overwrite: bool = False) -> None:
+    """Write ``key`` to ``path`` with mode 0600 (created so, never widened even briefly)."""
+    if len(key) != KEY_BYTES:
+        raise KeyFileError(f"a key is {KEY_BYTES} bytes, got {len(key)}")
+    flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if overwrite else os.O_EXCL)
+    try:
+        fd = os.open(path, flags, 0o600)
+    except FileExistsError as err:
+        raise KeyFileError(f"{path}: exists (use --force to overwrite)") from err
+    except OSError as err:
+        raise KeyFileError(f"{path}: cannot create: {err.strerror}") from err
+    with os.fdopen(fd, "w", encoding="ascii") as fh:
+        os.fchmod(fd, 0o600)
+        fh.write(key.hex() + "\n")
+
+
+def load_key_file(path: Path, permissions: Literal["fail", "warn"] = "fail") -> bytes:
+    """The 32-byte key in ``path``. A file readable by group or others fails or warns."""
+    try:
+        mode = path.stat().st_mode
+        text = path.read_text(encoding="ascii").strip()
+    except OSError as err:
+        raise KeyFileError(f"{path}: cannot read key file: {err.strerror or err}") from err
+    except UnicodeDecodeError as err:
+        raise KeyFileError(f"{path}: not a hex key file") from err
+    if mode & (stat.S_IRWXG | stat.S_IRWXO):
+        message = f"{path}: key file mode {stat.S_IMODE(mode):04o} is open to group/others"
+        if permissions == "fail":
+            raise KeyFileError(message + " (chmod 600 it)")
+        get_logger("link").warning("link.key.permissions", path=str(path), mode=oct(mode & 0o777))
+    try:
+        key = bytes.fromhex(text)
+    except ValueError as err:
+        raise KeyFileError(f"{path}: not a hex key file") from err
+    if len(key) != KEY_BYTES:
+        raise KeyFileError(f"{path}: key is {len(key)} bytes, expected {KEY_BYTES}")
+    return key
+
+
+@dataclass
+class SigningTimestamps:
+    """What must survive a restart: our last tx timestamp and each stream's last rx timestamp."""
+
+    tx: int = 0
+    streams: dict[StreamKey, int] = field(default_factory=dict)
+
+
+class TimestampStore:
+    """Load/save ``SigningTimestamps`` as JSON at ``path``."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def load(self) -> SigningTimestamps:
+        try:
+            data = json.loads(self.path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            return SigningTimestamps()
+        except (OSError, ValueError) as err:
+            raise KeyFileError(f"{self.path}: unreadable signing state: {err}") from err
+        try:
+            streams = {
+                (int(s["link_id"]), int(s["sysid"]), int(s["compid"])): int(s["timestamp"])
+                for s in data.get("streams", [])
+            }
+            return SigningTimestamps(tx=int(data.get("tx", 0)), streams=streams)
+        except (TypeError, KeyError, ValueError, AttributeError) as err:
+            raise KeyFileError(f"{self.path}: malformed signing state: {err}") from err
+
+    def save(self, state: SigningTimestamps) -> None:
+        data = {
+            "tx": state.tx,
+            "streams": [
+                {"link_id": k[0], "sysid": k[1], "compid": k[2], "timestamp": v}
+                for k, v in sorted(state.streams.items())
+            ],
+        }
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(json.dumps(data), encoding="utf-8")
+        os.replace(tmp, self.path)

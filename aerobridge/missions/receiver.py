@@ -1,0 +1,375 @@
+"""The receiver mission: ask for a battery, hold for the EBS, take part in the handoff.
+
+Phases: request -> hold_for_service -> resume. The receiver streams its status (position,
+velocity, yaw, holding, slide, IR) to the EBS while served; it answers PREPARE only when holding
+steadily with its slide closed and the IR beam clear (waiting a bounded time to become steady),
+opens its slide at the committed time, reports RECEIVED when the IR beam sees the battery, closes,
+and then resumes (holds, or returns, by config). On link loss or an EBS abort while a handoff is
+under way it closes its slide and holds.
+
+``run_receiver_request`` is the entry point for ``aerobridge receiver request``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+from collections import deque
+from collections.abc import Coroutine
+from typing import Any
+
+from aerobridge.clock import Clock
+from aerobridge.config import AppConfig
+from aerobridge.flight.api import Vehicle
+from aerobridge.flight.types import FlightMode
+from aerobridge.geometry import GeoPoint, HandoffSide
+from aerobridge.log import get_logger
+from aerobridge.missions.outcomes import (
+    SUCCESS,
+    MissionResult,
+    Outcome,
+    PhaseResult,
+    SafeState,
+    result_from_error,
+)
+from aerobridge.missions.ports import (
+    BatteryRequest,
+    HandoffAbort,
+    HandoffCommit,
+    HandoffDone,
+    HandoffPrepare,
+    HandoffReady,
+    HandoffReceived,
+    Inbound,
+    LinkDown,
+    LinkMessage,
+    MissionLink,
+    PayloadFault,
+    PayloadPort,
+    ReceiverStatus,
+    RequestVerdict,
+    SlideState,
+    StatusTextSink,
+)
+from aerobridge.missions.runner import Phase, Runner
+
+
+class ReceiverContext:
+    def __init__(
+        self,
+        cfg: AppConfig,
+        vehicle: Vehicle,
+        link: MissionLink,
+        payload: PayloadPort,
+        clock: Clock,
+        wind_m_s: float,
+        side: HandoffSide,
+    ) -> None:
+        self.cfg = cfg
+        self.r = cfg.mission.receiver
+        self.vehicle = vehicle
+        self.link = link
+        self.payload = payload
+        self.clock = clock
+        self.wind_m_s = wind_m_s
+        self.side = side
+        self.log: Any = get_logger("receiver")
+        self.ebs_id = cfg.link.peer_system_id
+        self.streaming = False
+        self.verdict: RequestVerdict | None = None
+        self.inbox: deque[Inbound] = deque()
+        self.stop_reason: str | None = None
+        self._t_status = -math.inf
+        self._unsteady_at = clock.now()
+        self._tasks: set[asyncio.Task[Any]] = set()
+
+    def spawn(self, coro: Coroutine[Any, Any, Any]) -> asyncio.Task[Any]:
+        task = asyncio.get_running_loop().create_task(coro)
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+        return task
+
+    async def cancel_tasks(self) -> None:
+        for task in list(self._tasks):
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+
+    def mode(self) -> FlightMode:
+        s = self.vehicle.flight_mode()
+        return FlightMode.UNKNOWN if s is None else s.value
+
+    def steady_s(self) -> float:
+        """How long the receiver has been holding steadily."""
+        return self.clock.now() - self._unsteady_at
+
+    def telemetry_fresh(self) -> bool:
+        pos = self.vehicle.position()
+        return (
+            pos is not None and self.clock.now() - pos.t_rx_s <= self.cfg.flight.telemetry_stale_s
+        )
+
+    async def send(self, message: LinkMessage) -> None:
+        try:
+            await self.link.send(self.ebs_id, message)
+        except LinkDown as err:
+            self.log.warning("link.send_failed", message=type(message).__name__, error=str(err))
+
+    def status(self) -> ReceiverStatus | None:
+        pos, vel, att, bat = (
+            self.vehicle.position(),
+            self.vehicle.velocity_ned(),
+            self.vehicle.attitude(),
+            self.vehicle.battery(),
+        )
+        if pos is None or vel is None or att is None:
+            return None
+        p = pos.value
+        return ReceiverStatus(
+            GeoPoint(p.lat_deg, p.lon_deg, p.alt_amsl_m),
+            (vel.value.north_m_s, vel.value.east_m_s, vel.value.down_m_s),
+            att.value.yaw_deg,
+            self.mode() is FlightMode.HOLD and self.steady_s() >= self.r.steady_s,
+            self.payload.slide_state(),
+            self.payload.ir_blocked(),
+            0.0 if bat is None else bat.value.remaining_percent,
+        )
+
+    async def tick(self, now: float) -> None:
+        vel = self.vehicle.velocity_ned()
+        if vel is not None:
+            v = vel.value
+            speed = math.sqrt(v.north_m_s**2 + v.east_m_s**2 + v.down_m_s**2)
+            if speed > self.r.steady_speed_m_s or self.mode() is not FlightMode.HOLD:
+                self._unsteady_at = now
+        for inbound in self.link.poll():
+            if inbound.sender_id != self.ebs_id or not inbound.authenticated:
+                continue
+            if isinstance(inbound.message, RequestVerdict):
+                self.verdict = inbound.message
+            else:
+                self.inbox.append(inbound)
+        if self.streaming and now - self._t_status >= self.r.status_period_s:
+            status = self.status()
+            if status is not None:
+                self._t_status = now
+                await self.send(status)
+
+    async def close_and_hold(self) -> SafeState:
+        await self.cancel_tasks()
+        try:
+            if self.payload.slide_state() is not SlideState.CLOSED:
+                await self.payload.close_slide(self.cfg.payload.slide_timeout_s)
+            self.log.info("payload.slide.closed")
+        except PayloadFault as err:
+            self.log.error("payload.slide.close_failed", error=str(err))
+        if not self.telemetry_fresh():
+            return SafeState.AUTOPILOT
+        await self.vehicle.hold()
+        return SafeState.HOLDING
+
+
+class RequestPhase(Phase):
+    name = "request"
+
+    def __init__(self, ctx: ReceiverContext) -> None:
+        self.ctx = ctx
+        self.timeout_s = ctx.r.request_retry_s * ctx.r.request_attempts + 1.0
+        self.sent = 0
+        self.t_sent = -math.inf
+        self.request_id = 1
+
+    async def step(self, now_s: float, dt_s: float) -> PhaseResult | None:
+        ctx = self.ctx
+        v = ctx.verdict
+        if v is not None and v.request_id == self.request_id:
+            if v.accepted:
+                ctx.log.info("request.accepted", eta_s=round(v.eta_s, 1))
+                return SUCCESS
+            ctx.log.info("request.rejected", reason=v.reason)
+            return PhaseResult(Outcome.REJECTED, f"request rejected: {v.reason}")
+        if now_s - self.t_sent >= ctx.r.request_retry_s:
+            if self.sent >= ctx.r.request_attempts:
+                return PhaseResult(Outcome.TIMEOUT, "no answer from the EBS")
+            status = ctx.status()
+            if status is None:
+                return None
+            await ctx.send(
+                BatteryRequest(
+                    self.request_id,
+                    status.position,
+                    status.yaw_deg,
+                    status.battery_percent,
+                    ctx.wind_m_s,
+                    ctx.side,
+                )
+            )
+            ctx.log.info("request.sent", attempt=self.sent + 1)
+            self.sent += 1
+            self.t_sent = now_s
+        return None
+
+    async def abort(self, result: PhaseResult) -> SafeState:
+        return await self.ctx.close_and_hold()
+
+
+class HoldForService(Phase):
+    name = "hold_for_service"
+
+    def __init__(self, ctx: ReceiverContext) -> None:
+        self.ctx = ctx
+        self.timeout_s = ctx.r.service_timeout_s
+        self.state = "waiting"
+        self.handoff_id = -1
+        self.t_state = 0.0
+        self.t_open = math.inf
+        self.task: asyncio.Task[Any] | None = None
+
+    def _to(self, state: str) -> None:
+        self.state = state
+        self.t_state = self.ctx.clock.now()
+
+    async def entry(self) -> PhaseResult | None:
+        await self.ctx.vehicle.hold()
+        self.ctx.streaming = True
+        return None
+
+    def _task(self) -> PhaseResult | None:
+        if self.task is None or not self.task.done():
+            return None
+        err = self.task.exception()
+        return SUCCESS if err is None else result_from_error(err)
+
+    async def step(self, now_s: float, dt_s: float) -> PhaseResult | None:
+        ctx = self.ctx
+        in_handoff = self.state not in ("waiting", "received_closed")
+        if in_handoff and not ctx.link.peer_alive(ctx.ebs_id):
+            return PhaseResult(Outcome.INTERRUPTED, "link lost: EBS not heard during the handoff")
+        while ctx.inbox:
+            msg = ctx.inbox.popleft().message
+            if isinstance(msg, HandoffAbort):
+                return PhaseResult(Outcome.INTERRUPTED, f"EBS aborted: {msg.reason}")
+            if isinstance(msg, HandoffPrepare) and self.state == "waiting":
+                self.handoff_id = msg.handoff_id
+                ctx.log.info("handoff.prepare", handoff_id=msg.handoff_id)
+                self._to("preparing")
+            elif isinstance(msg, HandoffCommit) and self.state == "ready":
+                self.t_open = now_s + msg.open_in_s
+                ctx.log.info("handoff.commit", open_in_s=msg.open_in_s)
+                self._to("committed")
+            elif isinstance(msg, HandoffDone) and self.state == "received_closed":
+                ctx.log.info("handoff.done")
+                return SUCCESS
+        if self.state == "preparing":
+            steady = ctx.mode() is FlightMode.HOLD and ctx.steady_s() >= ctx.r.steady_s
+            closed = ctx.payload.slide_state() is SlideState.CLOSED
+            ir_clear = not ctx.payload.ir_blocked()
+            if steady and closed and ir_clear:
+                await ctx.send(HandoffReady(self.handoff_id, True))
+                ctx.log.info("handoff.ready")
+                self._to("ready")
+            elif now_s - self.t_state > ctx.r.ready_wait_s:
+                why = (
+                    "not holding steadily"
+                    if not steady
+                    else ("slide not closed" if not closed else "IR blocked")
+                )
+                await ctx.send(HandoffReady(self.handoff_id, False, why))
+                ctx.log.info("handoff.not_ready", reason=why)
+                self._to("waiting")
+        elif self.state == "committed" and now_s >= self.t_open:
+            ctx.log.info("payload.slide.opening")
+            self.task = ctx.spawn(ctx.payload.open_slide(ctx.cfg.payload.slide_timeout_s))
+            self._to("opening")
+        elif self.state == "opening":
+            done = self._task()
+            if done is not None:
+                if not done.ok:
+                    return done
+                ctx.log.info("payload.slide.open")
+                self._to("open")
+        elif self.state == "open" and ctx.payload.ir_blocked():
+            ctx.log.info("handoff.received")
+            await ctx.send(HandoffReceived(self.handoff_id))
+            self.task = ctx.spawn(ctx.payload.close_slide(ctx.cfg.payload.slide_timeout_s))
+            self._to("closing")
+        elif self.state == "closing":
+            done = self._task()
+            if done is not None:
+                if not done.ok:
+                    return done
+                ctx.log.info("payload.slide.closed")
+                self._to("received_closed")
+        elif self.state == "received_closed" and not ctx.link.peer_alive(ctx.ebs_id):
+            # The battery is aboard and the slide closed: a lost link now loses nothing.
+            return SUCCESS
+        return None
+
+    async def abort(self, result: PhaseResult) -> SafeState:
+        return await self.ctx.close_and_hold()
+
+
+class Resume(Phase):
+    name = "resume"
+    timeout_s = 30.0
+
+    def __init__(self, ctx: ReceiverContext) -> None:
+        self.ctx = ctx
+
+    async def step(self, now_s: float, dt_s: float) -> PhaseResult | None:
+        self.ctx.streaming = False
+        if self.ctx.r.after_handoff == "return":
+            await self.ctx.vehicle.return_to_launch()
+        return SUCCESS
+
+    async def abort(self, result: PhaseResult) -> SafeState:
+        return await self.ctx.close_and_hold()
+
+
+class ReceiverMission:
+    def __init__(
+        self,
+        cfg: AppConfig,
+        vehicle: Vehicle,
+        link: MissionLink,
+        payload: PayloadPort,
+        clock: Clock,
+        status: StatusTextSink | None = None,
+        wind_m_s: float = 0.0,
+        side: HandoffSide | None = None,
+    ) -> None:
+        self.ctx = ReceiverContext(
+            cfg, vehicle, link, payload, clock, wind_m_s, side or cfg.mission.handoff.side
+        )
+        self.runner = Runner(
+            clock, 0.05, self._monitor, self.ctx.tick, status, component="receiver"
+        )
+
+    def request_stop(self, reason: str) -> None:
+        if self.ctx.stop_reason is None:
+            self.ctx.stop_reason = reason
+            self.ctx.log.warning("mission.stop_requested", reason=reason)
+
+    async def _monitor(self, phase: Phase) -> PhaseResult | None:
+        if self.ctx.stop_reason is not None:
+            return PhaseResult(Outcome.INTERRUPTED, f"stop requested: {self.ctx.stop_reason}")
+        if not self.ctx.telemetry_fresh():
+            return PhaseResult(Outcome.INTERRUPTED, "vehicle connection lost: telemetry stale")
+        return None
+
+    def _successor(self, phase: Phase, result: PhaseResult) -> Phase | None:
+        if isinstance(phase, RequestPhase):
+            return HoldForService(self.ctx)
+        if isinstance(phase, HoldForService):
+            return Resume(self.ctx)
+        return None
+
+    def _final(self) -> SafeState:
+        return SafeState.RETURNING if self.ctx.r.after_handoff == "return" else SafeState.HOLDING
+
+    async def run(self) -> MissionResult:
+        try:
+            return await self.runner.run(RequestPhase(self.ctx), self._successor, self._final)
+        finally:
+            await self.ctx.cancel_tasks()

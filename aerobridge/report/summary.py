@@ -1,0 +1,222 @@
+"""Reading flight logs into what the report and the ``--json`` summary need. Pure, tolerant.
+
+Works on any flight log: an event the log lacks leaves its field ``None`` (or empty), never an
+error. Events used (all optional): ``phase.entered`` / ``phase.exited`` (``phase``, ``result``),
+``mission.outcome`` (``outcome``), ``world.truth`` samples (the simulator's ground truth, see
+``aerobridge.sim.world``), ``vision.*`` (detections and latency), ``link.*`` (traffic).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from aerobridge.log import read_flight_log
+
+TRUTH_EVENT = "world.truth"
+# Phases during which the true lock error counts (names used by the missions' EBS pipeline).
+LOCK_PHASES = ("lock", "handoff", "transfer")
+TRANSFER_PHASES = ("handoff", "transfer")
+# The missions' runner: ``mission.completed`` (safe_state) or ``mission.aborted`` (phase,
+# reason, safe_state); an abort's outcome is its named safe state.
+COMPLETED_EVENT = "mission.completed"
+ABORTED_EVENT = "mission.aborted"
+
+
+@dataclass(frozen=True)
+class LogSource:
+    """One flight log: its name (file stem or role) and its events in file order."""
+
+    name: str
+    path: Path | None
+    events: tuple[dict[str, Any], ...]
+
+
+@dataclass(frozen=True)
+class PhaseSpan:
+    source: str
+    name: str
+    start_s: float
+    end_s: float | None
+    result: str | None
+
+
+@dataclass
+class Stats:
+    mean: float | None = None
+    max: float | None = None
+    n: int = 0
+
+    def as_dict(self) -> dict[str, float | None]:
+        return {"mean": self.mean, "max": self.max}
+
+
+@dataclass
+class Summary:
+    outcome: str | None = None
+    phases: list[PhaseSpan] = field(default_factory=list)
+    transfer_s: float | None = None
+    lock_error_m: Stats = field(default_factory=Stats)
+    lock_yaw_error_deg: Stats = field(default_factory=Stats)
+    min_separation_m: float | None = None
+    keepout_violations: int | None = None
+    t0_s: float | None = None
+
+
+def load_sources(paths: Iterable[Path]) -> list[LogSource]:
+    out = []
+    for p in paths:
+        out.append(LogSource(p.stem, p, tuple(read_flight_log(p))))
+    return out
+
+
+def number(value: Any) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    f = float(value)
+    return f if math.isfinite(f) else None
+
+
+def t_of(event: Mapping[str, Any]) -> float | None:
+    return number(event.get("t_mono_s"))
+
+
+def all_events(sources: Iterable[LogSource]) -> list[tuple[str, dict[str, Any]]]:
+    return [(s.name, e) for s in sources for e in s.events]
+
+
+def start_time(sources: Iterable[LogSource]) -> float | None:
+    times = [t for _, e in all_events(sources) if (t := t_of(e)) is not None]
+    return min(times) if times else None
+
+
+def phase_spans(source: LogSource) -> list[PhaseSpan]:
+    """Phases of one log: entered ... exited (or until the next entry / the log's end)."""
+    spans: list[PhaseSpan] = []
+    open_: dict[str, float] | None = None
+    last_t: float | None = None
+    for e in source.events:
+        t = t_of(e)
+        if t is None:
+            continue
+        last_t = t
+        name = e.get("phase") or e.get("name")
+        if e.get("event") == "phase.entered" and isinstance(name, str):
+            if open_ is not None:
+                ((prev, t0),) = open_.items()
+                spans.append(PhaseSpan(source.name, prev, t0, t, None))
+            open_ = {name: t}
+        elif e.get("event") == "phase.exited" and isinstance(name, str):
+            if open_ is not None and name in open_:
+                result = e.get("result") or e.get("outcome")
+                spans.append(
+                    PhaseSpan(source.name, name, open_[name], t, str(result) if result else None)
+                )
+                open_ = None
+    if open_ is not None:
+        ((prev, t0),) = open_.items()
+        spans.append(PhaseSpan(source.name, prev, t0, last_t, None))
+    return spans
+
+
+def truth_samples(sources: Iterable[LogSource]) -> list[dict[str, Any]]:
+    return [e for _, e in all_events(sources) if e.get("event") == TRUTH_EVENT]
+
+
+def mission_outcome(source: LogSource) -> str | None:
+    """One app's outcome: "delivered" on completion, the safe state on an abort, or an explicit
+    ``outcome`` field (``mission.outcome``); the last such event wins."""
+    found: str | None = None
+    for e in source.events:
+        name = str(e.get("event", ""))
+        if name == ABORTED_EVENT:
+            state = e.get("safe_state")
+            found = str(state) if state else "aborted"
+        elif name == COMPLETED_EVENT:
+            found = "delivered"
+        elif name.startswith(("mission.", "run.")) and isinstance(e.get("outcome"), str):
+            found = str(e["outcome"])
+    return found
+
+
+def outcome_of(sources: list[LogSource]) -> str | None:
+    """The run's outcome: an abort anywhere wins (EBS first), then the EBS's, then any."""
+    found = {s.name: o for s in sources if (o := mission_outcome(s)) is not None}
+    ordered = sorted(found.items(), key=lambda kv: (not kv[0].startswith("ebs"), kv[0]))
+    for _, value in ordered:
+        if value != "delivered":
+            return value
+    return ordered[0][1] if ordered else None
+
+
+def _stats(values: list[float]) -> Stats:
+    if not values:
+        return Stats()
+    return Stats(sum(values) / len(values), max(values), len(values))
+
+
+def _in_spans(t: float, spans: list[PhaseSpan]) -> bool:
+    return any(s.start_s <= t <= (s.end_s if s.end_s is not None else math.inf) for s in spans)
+
+
+def summarize(sources: list[LogSource]) -> Summary:
+    summary = Summary(t0_s=start_time(sources))
+    for s in sources:
+        summary.phases.extend(phase_spans(s))
+    summary.outcome = outcome_of(sources)
+    transfer = [p for p in summary.phases if p.name in TRANSFER_PHASES and p.end_s is not None]
+    if transfer:
+        summary.transfer_s = sum(p.end_s - p.start_s for p in transfer if p.end_s is not None)
+    truth = truth_samples(sources)
+    if truth:
+        seps = [v for e in truth if (v := number(e.get("separation_m"))) is not None]
+        summary.min_separation_m = min(seps) if seps else None
+        viol = [e for _, e in all_events(sources) if e.get("event") == "world.keepout.violation"]
+        summary.keepout_violations = len(viol)
+        lock = [p for p in summary.phases if p.name in TRANSFER_PHASES]
+        if not lock:
+            lock = [p for p in summary.phases if p.name in LOCK_PHASES]
+        during = [e for e in truth if (t := t_of(e)) is not None and _in_spans(t, lock)]
+        summary.lock_error_m = _stats(
+            [v for e in during if (v := number(e.get("lock_error_m"))) is not None]
+        )
+        summary.lock_yaw_error_deg = _stats(
+            [abs(v) for e in during if (v := number(e.get("lock_yaw_error_deg"))) is not None]
+        )
+    return summary
+
+
+def summary_json(summary: Summary, **extra: Any) -> dict[str, Any]:
+    """The ``aerobridge sim --json`` object (times relative to the first event)."""
+    t0 = summary.t0_s or 0.0
+    return {
+        "outcome": summary.outcome,
+        "phases": [
+            {
+                "source": p.source,
+                "name": p.name,
+                "start_s": round(p.start_s - t0, 3),
+                "end_s": None if p.end_s is None else round(p.end_s - t0, 3),
+                "result": p.result,
+            }
+            for p in summary.phases
+        ],
+        "transfer_s": summary.transfer_s,
+        "lock_error_m": summary.lock_error_m.as_dict(),
+        "lock_yaw_error_deg": summary.lock_yaw_error_deg.as_dict(),
+        "min_separation_m": summary.min_separation_m,
+        "keepout_violations": summary.keepout_violations,
+        **extra,
+    }
+
+
+def event_counts(sources: Iterable[LogSource], prefix: str) -> Counter[str]:
+    return Counter(
+        str(e.get("event"))
+        for _, e in all_events(sources)
+        if str(e.get("event", "")).startswith(prefix)
+    )

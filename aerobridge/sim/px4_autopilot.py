@@ -1,0 +1,488 @@
+"""The simulated PX4 commander and position controller. Pure logic: no sockets, no clocks.
+
+Times are passed in (simulation seconds). Commands return a MAVLink ``MAV_RESULT`` (or ``None``
+for "decide later", used by the offboard switch while the setpoint stream qualifies); the I/O
+layer turns them into COMMAND_ACKs. ``update`` runs the active mode's controller and returns what
+the dynamics should track.
+
+Coordinates are the simulation world's NED (metres from the world origin), using the *estimated*
+position (truth + GPS error), as PX4's controllers use the EKF's estimate.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from aerobridge.geometry import rotate_yaw, wrap_deg
+from aerobridge.sim.dynamics import DynamicsInput, Vec3
+from aerobridge.sim.px4_modes import Px4Mode
+from aerobridge.sim.px4_params import ParamStore
+
+# MAV_RESULT
+ACCEPTED = 0
+TEMPORARILY_REJECTED = 1
+DENIED = 2
+UNSUPPORTED = 3
+FAILED = 4
+
+# SET_POSITION_TARGET_LOCAL_NED type_mask bits ("ignore" flags).
+_IGNORE_POS = 0b111
+_IGNORE_VEL = 0b111 << 3
+_IGNORE_YAW = 1 << 10
+_IGNORE_YAW_RATE = 1 << 11
+FRAME_LOCAL_NED = 1
+FRAME_BODY_NED = 8
+FRAME_LOCAL_OFFSET_NED = 7
+FRAME_BODY_OFFSET_NED = 9
+
+
+class LandedState(enum.IntEnum):
+    """MAV_LANDED_STATE."""
+
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """Outer-loop gains, as PX4's multicopter position controller (MPC_*_P, MPC_*_VEL_I)."""
+
+    kp_xy_per_s: float = 0.95
+    kp_z_per_s: float = 1.0
+    ki_vel_per_s: float = 0.6
+    integrator_limit_m_s: float = 3.0
+    # Reference model of the airframe's velocity response (tau, accel limit): the integrator
+    # learns only what the model does not explain (wind, downwash), so it does not wind up
+    # during ordinary accelerations.
+    reference_tau_s: float = 0.4
+    reference_accel_m_s2: float = 4.5
+    kp_yaw_per_s: float = 2.8
+    takeoff_reached_m: float = 0.2
+    land_detect_s: float = 0.5
+    airborne_detect_m: float = 0.15
+    # Offboard entry: PX4 wants a live stream (>= 2 Hz) before it switches. We need this many
+    # setpoints in the last second, the newest within 0.5 s; a switch request arriving while the
+    # stream is just starting is answered once it qualifies (or not) within the window below.
+    offboard_entry_min_setpoints: int = 3
+    offboard_entry_wait_s: float = 0.3
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """What the autopilot knows of itself (estimated position, true velocity and attitude)."""
+
+    p_ned_m: Vec3
+    v_ned_m_s: Vec3
+    yaw_deg: float
+    on_ground: bool
+
+
+@dataclass
+class OffboardSetpoint:
+    frame: int
+    type_mask: int
+    p_ned_m: Vec3
+    v_ned_m_s: Vec3
+    yaw_deg: float
+    yaw_rate_deg_s: float
+    t_s: float
+
+
+class RtlPhase(enum.Enum):
+    CLIMB = "climb"
+    RETURN = "return"
+    DESCEND = "descend"
+
+
+@dataclass
+class _Target:
+    p_ned_m: Vec3
+    yaw_deg: float
+    speed_xy_m_s: float
+
+
+@dataclass
+class AutopilotState:
+    armed: bool = False
+    mode: Px4Mode = Px4Mode.HOLD
+    landed: bool = True
+    landed_state: LandedState = LandedState.ON_GROUND
+    t_armed_s: float = 0.0
+    t_landed_s: float = 0.0
+    t_ground_contact_s: float | None = None
+    took_off: bool = False
+    rtl_phase: RtlPhase = RtlPhase.CLIMB
+    target: _Target | None = None
+    setpoint: OffboardSetpoint | None = None
+    setpoint_times_s: deque[float] = field(default_factory=lambda: deque(maxlen=64))
+    pending_offboard_since_s: float | None = None
+    integrator_m_s: Vec3 = field(default_factory=lambda: np.zeros(3))
+    v_reference_m_s: Vec3 = field(default_factory=lambda: np.zeros(3))
+
+
+@dataclass(frozen=True)
+class ArmingInputs:
+    gps_fix: bool
+    home_set: bool
+    battery_percent: float
+
+
+class Autopilot:
+    """Modes, arming, and the position/velocity controller of one simulated PX4."""
+
+    def __init__(
+        self, params: ParamStore, home_ned_m: Vec3, control: ControlParams | None = None
+    ) -> None:
+        self.params = params
+        self.control = control or ControlParams()
+        self.home_ned_m = np.asarray(home_ned_m, dtype=np.float64).copy()
+        # The local frame's origin (PX4: the EKF origin, set at the first GPS fix).
+        self.local_origin_ned_m = self.home_ned_m.copy()
+        self.state = AutopilotState()
+        self.status_texts: list[tuple[int, str]] = []  # (MAV_SEVERITY, text), drained by I/O
+        self._last: Estimate | None = None
+        self.cruise_speed_override_m_s: float | None = None
+
+    # -- helpers -----------------------------------------------------------------------------
+
+    def _say(self, severity: int, text: str) -> None:
+        self.status_texts.append((severity, text[:50]))
+
+    def _cruise_m_s(self) -> float:
+        if self.cruise_speed_override_m_s is not None:
+            return self.cruise_speed_override_m_s
+        return self.params.get("MPC_XY_CRUISE")
+
+    def _hold_here(self, est: Estimate | None) -> None:
+        if est is None:
+            return
+        p = est.p_ned_m.copy()
+        if est.on_ground:
+            p[2] = self.home_ned_m[2]
+        else:
+            # Brake to a stop as PX4 does, rather than snap back to where the switch happened:
+            # aiming v/kp ahead makes the initial P-loop demand equal the current velocity.
+            p[:2] += est.v_ned_m_s[:2] / self.control.kp_xy_per_s
+            p[2] += est.v_ned_m_s[2] / self.control.kp_z_per_s
+        self.state.target = _Target(p, est.yaw_deg, self._cruise_m_s())
+
+    def _enter(self, mode: Px4Mode, t_s: float) -> None:
+        st = self.state
+        st.mode = mode
+        est = self._last
+        if mode in (Px4Mode.HOLD, Px4Mode.POSITION, Px4Mode.MISSION):
+            self._hold_here(est)
+        elif mode == Px4Mode.LAND:
+            self._hold_here(est)
+        elif mode == Px4Mode.RTL:
+            st.rtl_phase = RtlPhase.CLIMB
+        elif mode == Px4Mode.TAKEOFF and est is not None:
+            p = est.p_ned_m.copy()
+            p[2] = self.home_ned_m[2] - self.params.get("MIS_TAKEOFF_ALT")
+            st.target = _Target(p, est.yaw_deg, self._cruise_m_s())
+        elif mode == Px4Mode.OFFBOARD:
+            st.pending_offboard_since_s = None
+
+    def _stream_alive(self, t_s: float) -> bool:
+        times = self.state.setpoint_times_s
+        if not times or t_s - times[-1] > 0.5:
+            return False
+        recent = [x for x in times if t_s - x <= 1.0]
+        return len(recent) >= self.control.offboard_entry_min_setpoints
+
+    # -- commands ----------------------------------------------------------------------------
+
+    def arm(self, t_s: float, arm: bool, force: bool, checks: ArmingInputs) -> int:
+        st = self.state
+        if arm:
+            if st.armed:
+                return ACCEPTED
+            if not force:
+                if not checks.gps_fix:
+                    self._say(4, "Preflight Fail: No valid global position")
+                    return TEMPORARILY_REJECTED
+                if not checks.home_set:
+                    self._say(4, "Preflight Fail: Home position not set")
+                    return TEMPORARILY_REJECTED
+                if checks.battery_percent < 10.0:
+                    self._say(4, "Preflight Fail: low battery")
+                    return TEMPORARILY_REJECTED
+                if st.mode in (Px4Mode.RTL, Px4Mode.MISSION):
+                    # PX4 refuses these; MAVSDK's arm() switches to Hold first for them.
+                    self._say(4, "Arming denied: not in a mode that allows arming")
+                    return TEMPORARILY_REJECTED
+            st.armed = True
+            st.t_armed_s = t_s
+            st.took_off = False
+            st.integrator_m_s = np.zeros(3)
+            self._say(6, "Armed by external command")
+            return ACCEPTED
+        if not st.armed:
+            return ACCEPTED
+        if not st.landed and not force:
+            self._say(4, "Disarming denied: not landed")
+            return TEMPORARILY_REJECTED
+        self._disarm("external command")
+        return ACCEPTED
+
+    def _disarm(self, why: str) -> None:
+        st = self.state
+        st.armed = False
+        st.integrator_m_s = np.zeros(3)
+        self._say(6, f"Disarmed by {why}")
+
+    def set_mode(self, t_s: float, mode: Px4Mode) -> int | None:
+        """DO_SET_MODE. ``None``: the offboard stream is starting; call ``poll_pending``."""
+        st = self.state
+        if mode == st.mode:
+            return ACCEPTED
+        if mode == Px4Mode.OFFBOARD:
+            if self._stream_alive(t_s):
+                self._enter(mode, t_s)
+                return ACCEPTED
+            times = st.setpoint_times_s
+            if times and t_s - times[-1] <= 0.5:
+                if st.pending_offboard_since_s is None:
+                    st.pending_offboard_since_s = t_s
+                return None
+            self._say(4, "Switching to Offboard is currently not available")
+            return TEMPORARILY_REJECTED
+        if mode == Px4Mode.TAKEOFF:
+            return self.takeoff(t_s)
+        # On the ground PX4 accepts LAND/RTL too; the vehicle simply stays where it is.
+        self._enter(mode, t_s)
+        return ACCEPTED
+
+    def poll_pending_offboard(self, t_s: float) -> int | None:
+        """Resolve a deferred offboard switch: a result once decided, else ``None``."""
+        st = self.state
+        if st.pending_offboard_since_s is None:
+            return None
+        if self._stream_alive(t_s):
+            st.pending_offboard_since_s = None
+            self._enter(Px4Mode.OFFBOARD, t_s)
+            return ACCEPTED
+        if t_s - st.pending_offboard_since_s >= self.control.offboard_entry_wait_s:
+            st.pending_offboard_since_s = None
+            self._say(4, "Switching to Offboard is currently not available")
+            return TEMPORARILY_REJECTED
+        return None
+
+    def takeoff(self, t_s: float) -> int:
+        st = self.state
+        if st.mode == Px4Mode.TAKEOFF:
+            return ACCEPTED
+        if not st.armed:
+            self._say(4, "Takeoff denied: disarmed")
+            return TEMPORARILY_REJECTED
+        # In the air PX4 also accepts, and climbs (or descends) to the takeoff altitude.
+        self._enter(Px4Mode.TAKEOFF, t_s)
+        return ACCEPTED
+
+    def land(self, t_s: float) -> int:
+        if self.state.mode != Px4Mode.LAND:
+            self._enter(Px4Mode.LAND, t_s)
+        return ACCEPTED
+
+    def reposition(
+        self, t_s: float, p_ned_m: Vec3, yaw_deg: float | None, speed_m_s: float | None
+    ) -> int:
+        """DO_REPOSITION: fly to the point in HOLD and stay there (PX4's goto)."""
+        st = self.state
+        if not st.armed or st.landed:
+            self._say(4, "Reposition denied: not flying")
+            return TEMPORARILY_REJECTED
+        est = self._last
+        yaw = yaw_deg if yaw_deg is not None else (est.yaw_deg if est else 0.0)
+        speed = speed_m_s if speed_m_s is not None and speed_m_s > 0 else self._cruise_m_s()
+        st.mode = Px4Mode.HOLD
+        st.target = _Target(np.asarray(p_ned_m, dtype=np.float64).copy(), yaw, speed)
+        return ACCEPTED
+
+    def on_setpoint(self, sp: OffboardSetpoint) -> None:
+        self.state.setpoint = sp
+        self.state.setpoint_times_s.append(sp.t_s)
+
+    # -- control -----------------------------------------------------------------------------
+
+    def _velocity_to(self, est: Estimate, target: _Target, vz_up: float, vz_down: float) -> Vec3:
+        err = target.p_ned_m - est.p_ned_m
+        v = np.zeros(3)
+        v[:2] = self.control.kp_xy_per_s * err[:2]
+        h = math.hypot(float(v[0]), float(v[1]))
+        if h > target.speed_xy_m_s:
+            v[:2] *= target.speed_xy_m_s / h
+        v[2] = min(max(self.control.kp_z_per_s * float(err[2]), -vz_up), vz_down)
+        return v
+
+    def _yaw_rate_to(self, est: Estimate, yaw_deg: float) -> float:
+        return self.control.kp_yaw_per_s * wrap_deg(yaw_deg - est.yaw_deg)
+
+    def _offboard(self, est: Estimate) -> tuple[Vec3, float]:
+        sp = self.state.setpoint
+        if sp is None:
+            return np.zeros(3), 0.0
+        local_origin = self.local_origin_ned_m
+        v = np.zeros(3)
+        if not sp.type_mask & _IGNORE_VEL:
+            v = sp.v_ned_m_s.copy()
+            if sp.frame in (FRAME_BODY_NED, FRAME_BODY_OFFSET_NED):
+                n, e = rotate_yaw((float(v[0]), float(v[1])), est.yaw_deg)
+                v[0], v[1] = n, e
+        if not sp.type_mask & _IGNORE_POS:
+            # Position setpoints are relative to the local origin (home), as PX4's local frame.
+            tgt = _Target(local_origin + sp.p_ned_m, est.yaw_deg, self._cruise_m_s())
+            v = v + self._velocity_to(est, tgt, 3.0, 1.5)
+        if not sp.type_mask & _IGNORE_YAW:
+            rate = self._yaw_rate_to(est, sp.yaw_deg)
+        elif not sp.type_mask & _IGNORE_YAW_RATE:
+            rate = sp.yaw_rate_deg_s
+        else:
+            rate = 0.0
+        return v, rate
+
+    def update(self, t_s: float, dt_s: float, est: Estimate) -> DynamicsInput:
+        """Run failsafes, land detection and the active mode; returns the dynamics command."""
+        self._last = est
+        st = self.state
+        ctl = self.control
+        self._detect_landing(t_s, est)
+
+        if st.armed and st.landed and not st.took_off:
+            if t_s - st.t_armed_s > self.params.get("COM_DISARM_PRFLT") > 0:
+                self._disarm("auto preflight disarming")
+        if st.armed and st.landed and st.took_off:
+            if t_s - st.t_landed_s > self.params.get("COM_DISARM_LAND") >= 0:
+                self._disarm("landing")
+
+        if st.mode == Px4Mode.OFFBOARD:
+            last = st.setpoint_times_s[-1] if st.setpoint_times_s else -math.inf
+            if t_s - last > self.params.get("COM_OF_LOSS_T"):
+                # PX4 runs COM_OBL_RC_ACT; its default (position mode) needs RC, which a
+                # companion-only vehicle lacks, so it degrades to Hold: we go straight to Hold.
+                self._say(4, "Failsafe: offboard lost, switching to Hold")
+                self._enter(Px4Mode.HOLD, t_s)
+
+        if not st.armed:
+            st.integrator_m_s = np.zeros(3)
+            st.v_reference_m_s = est.v_ned_m_s.copy()
+            return DynamicsInput(np.zeros(3), 0.0, thrust_on=False)
+
+        v_sp, rate = self._mode_setpoint(t_s, est)
+        if st.landed and v_sp[2] > -0.3:
+            # On the ground and not asked to climb: stay put at idle, like PX4's spool-up.
+            st.integrator_m_s = np.zeros(3)
+            st.v_reference_m_s = est.v_ned_m_s.copy()
+            return DynamicsInput(np.zeros(3), 0.0, thrust_on=True)
+
+        a_ref = (v_sp - st.v_reference_m_s) / ctl.reference_tau_s
+        a_norm = float(np.linalg.norm(a_ref))
+        if a_norm > ctl.reference_accel_m_s2:
+            a_ref *= ctl.reference_accel_m_s2 / a_norm
+        st.v_reference_m_s = st.v_reference_m_s + a_ref * dt_s
+        err = st.v_reference_m_s - est.v_ned_m_s
+        st.integrator_m_s = np.clip(
+            st.integrator_m_s + ctl.ki_vel_per_s * err * dt_s,
+            -ctl.integrator_limit_m_s,
+            ctl.integrator_limit_m_s,
+        )
+        return DynamicsInput(v_sp + st.integrator_m_s, rate, thrust_on=True)
+
+    def _mode_setpoint(self, t_s: float, est: Estimate) -> tuple[Vec3, float]:
+        st = self.state
+        p = self.params
+        if st.mode == Px4Mode.OFFBOARD:
+            return self._offboard(est)
+        if st.target is None:
+            self._hold_here(est)
+        assert st.target is not None
+        tgt = st.target
+        if st.mode == Px4Mode.TAKEOFF:
+            v = self._velocity_to(est, tgt, p.get("MPC_TKO_SPEED"), p.get("MPC_Z_V_AUTO_DN"))
+            if abs(float(tgt.p_ned_m[2] - est.p_ned_m[2])) < self.control.takeoff_reached_m:
+                self._say(6, "Takeoff complete, holding")
+                st.mode = Px4Mode.HOLD  # keep the takeoff point as the hold target
+            return v, self._yaw_rate_to(est, tgt.yaw_deg)
+        if st.mode == Px4Mode.LAND:
+            tgt.p_ned_m[2] = est.p_ned_m[2] + 5.0  # keep descending: the ground stops us
+            v = self._velocity_to(est, tgt, 0.0, p.get("MPC_LAND_SPEED"))
+            return v, self._yaw_rate_to(est, tgt.yaw_deg)
+        if st.mode == Px4Mode.RTL:
+            return self._rtl(est)
+        return (
+            self._velocity_to(est, tgt, p.get("MPC_Z_V_AUTO_UP"), p.get("MPC_Z_V_AUTO_DN")),
+            self._yaw_rate_to(est, tgt.yaw_deg),
+        )
+
+    def _rtl(self, est: Estimate) -> tuple[Vec3, float]:
+        st = self.state
+        p = self.params
+        home = self.home_ned_m
+        return_down = min(float(est.p_ned_m[2]), float(home[2]) - p.get("RTL_RETURN_ALT"))
+        up, dn = p.get("MPC_Z_V_AUTO_UP"), p.get("MPC_Z_V_AUTO_DN")
+        if st.target is None:
+            self._hold_here(est)
+        assert st.target is not None
+        if st.landed:
+            return np.zeros(3), 0.0
+        if st.rtl_phase == RtlPhase.CLIMB:
+            if st.target.p_ned_m[2] > return_down:
+                st.target = _Target(
+                    np.array([est.p_ned_m[0], est.p_ned_m[1], return_down]),
+                    est.yaw_deg,
+                    self._cruise_m_s(),
+                )
+            if abs(float(est.p_ned_m[2] - st.target.p_ned_m[2])) < 0.5:
+                st.rtl_phase = RtlPhase.RETURN
+                bearing = math.degrees(
+                    math.atan2(home[1] - est.p_ned_m[1], home[0] - est.p_ned_m[0])
+                )
+                far = math.hypot(home[0] - est.p_ned_m[0], home[1] - est.p_ned_m[1]) > 2.0
+                st.target = _Target(
+                    np.array([home[0], home[1], st.target.p_ned_m[2]]),
+                    bearing if far else est.yaw_deg,
+                    self._cruise_m_s(),
+                )
+        elif st.rtl_phase == RtlPhase.RETURN:
+            if math.hypot(*(st.target.p_ned_m[:2] - est.p_ned_m[:2])) < 1.0:
+                st.rtl_phase = RtlPhase.DESCEND
+        if st.rtl_phase == RtlPhase.DESCEND:
+            above_home = float(home[2] - est.p_ned_m[2])
+            speed = dn if above_home > 3.0 else p.get("MPC_LAND_SPEED")
+            st.target.p_ned_m[2] = est.p_ned_m[2] + 5.0
+            return self._velocity_to(est, st.target, 0.0, speed), self._yaw_rate_to(
+                est, st.target.yaw_deg
+            )
+        return self._velocity_to(est, st.target, up, dn), self._yaw_rate_to(est, st.target.yaw_deg)
+
+    def _detect_landing(self, t_s: float, est: Estimate) -> None:
+        st = self.state
+        ctl = self.control
+        if est.on_ground:
+            if st.t_ground_contact_s is None:
+                st.t_ground_contact_s = t_s
+            if not st.landed and t_s - st.t_ground_contact_s >= ctl.land_detect_s:
+                st.landed = True
+                st.t_landed_s = t_s
+                self._say(6, "Landing detected")
+        else:
+            st.t_ground_contact_s = None
+            if st.landed and st.armed:
+                st.landed = False
+                st.took_off = True
+        mode = st.mode
+        if st.landed:
+            st.landed_state = LandedState.ON_GROUND
+        elif mode == Px4Mode.TAKEOFF:
+            st.landed_state = LandedState.TAKEOFF
+        elif mode == Px4Mode.LAND or (mode == Px4Mode.RTL and st.rtl_phase == RtlPhase.DESCEND):
+            st.landed_state = LandedState.LANDING
+        else:
+            st.landed_state = LandedState.IN_AIR

@@ -1,0 +1,263 @@
+"""Scenario files for the simulated handoff: versioned YAML documents validated by pydantic.
+
+A scenario says where both drones start, the weather, the sensors' errors, what goes wrong and
+when (a fault schedule keyed by time or by a mission phase being entered), and what the run is
+expected to end in. ``scenario_json_schema()`` is the document's JSON schema
+(``aerobridge sim scenario-schema``).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+SCENARIO_VERSION = 1
+
+
+class ScenarioError(Exception):
+    """A scenario file that cannot be used; the message names the file and the field."""
+
+
+class _Doc(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class StartPose(_Doc):
+    """Start on the ground at a local NED position (metres from the world origin), heading."""
+
+    north_m: float = 0.0
+    east_m: float = 0.0
+    yaw_deg: float = Field(0.0, ge=-180.0, le=180.0)
+
+
+class VehiclesSpec(_Doc):
+    ebs: StartPose = Field(default_factory=StartPose)
+    receiver: StartPose = Field(default_factory=lambda: StartPose(north_m=20.0, yaw_deg=0.0))
+    receiver_hover_altitude_m: float = Field(
+        5.0, gt=1.0, le=50.0, description="Height above home where the receiver waits"
+    )
+
+
+class WindSpec(_Doc):
+    """Steady wind blowing FROM ``from_direction_deg`` (meteorological), plus gusts."""
+
+    speed_m_s: float = Field(0.0, ge=0.0, le=20.0)
+    from_direction_deg: float = Field(270.0, ge=0.0, lt=360.0)
+    gust_sigma_m_s: float = Field(0.0, ge=0.0, le=10.0)
+    gust_correlation_s: float = Field(2.0, gt=0.0)
+
+    def steady_ned_m_s(self) -> tuple[float, float, float]:
+        # Wind from the west (270) blows toward the east: +E.
+        to = math.radians(self.from_direction_deg + 180.0)
+        return (self.speed_m_s * math.cos(to), self.speed_m_s * math.sin(to), 0.0)
+
+
+class GpsSpec(_Doc):
+    sigma_horizontal_m: float = Field(0.7, ge=0.0, le=10.0)
+    sigma_vertical_m: float = Field(1.0, ge=0.0, le=10.0)
+
+
+class CameraSpec(_Doc):
+    """The EBS camera's rendering: rate, latency and degradation level."""
+
+    fps: float = Field(30.0, gt=0.0, le=120.0)
+    latency_ms: float = Field(35.0, ge=0.0, le=2000.0)
+    noise_sigma: float = Field(2.0, ge=0.0, le=50.0)
+    motion_blur: bool = True
+    exposure_jitter: float = Field(0.1, ge=0.0, le=1.0, description="Std of log gain")
+    glare_probability: float = Field(0.05, ge=0.0, le=1.0, description="Per frame")
+    jpeg_quality: int | None = Field(None, ge=10, le=100)
+
+
+class LinkSpec(_Doc):
+    packet_loss: float = Field(0.0, ge=0.0, lt=1.0)
+    latency_ms: float = Field(5.0, ge=0.0, le=2000.0)
+
+
+class Trigger(_Doc):
+    """When a fault starts: at ``at_s`` after the world starts, or ``after_s`` after the first
+    ``on_phase`` entry (an event ``phase.entered`` with that ``phase`` in either flight log)."""
+
+    at_s: float | None = Field(None, ge=0.0)
+    on_phase: str | None = None
+    after_s: float = Field(0.0, ge=0.0)
+
+    @model_validator(mode="after")
+    def _one_way(self) -> Trigger:
+        if (self.at_s is None) == (self.on_phase is None):
+            raise ValueError("give exactly one of at_s or on_phase")
+        return self
+
+
+Target = Literal["ebs", "receiver"]
+
+
+class _Fault(_Doc):
+    when: Trigger
+    duration_s: float | None = Field(None, gt=0.0, description="None: until the end of the run")
+
+
+class MarkerOcclusion(_Fault):
+    kind: Literal["marker_occlusion"]
+    fraction: float = Field(1.0, gt=0.0, le=1.0, description="Share of the board hidden")
+
+
+class CameraDrop(_Fault):
+    kind: Literal["camera_drop"]
+
+
+class CameraLatency(_Fault):
+    kind: Literal["camera_latency"]
+    latency_ms: float = Field(gt=0.0, le=5000.0)
+
+
+class LinkLoss(_Fault):
+    kind: Literal["link_loss"]
+
+
+class LinkPacketLoss(_Fault):
+    kind: Literal["link_packet_loss"]
+    rate: float = Field(gt=0.0, le=1.0)
+
+
+class GpsGlitch(_Fault):
+    kind: Literal["gps_glitch"]
+    target: Target = "ebs"
+    offset_north_m: float = 0.0
+    offset_east_m: float = 0.0
+    offset_down_m: float = 0.0
+
+
+class Gust(_Fault):
+    kind: Literal["gust"]
+    speed_m_s: float = Field(gt=0.0, le=30.0)
+    from_direction_deg: float = Field(270.0, ge=0.0, lt=360.0)
+
+
+class PayloadFault(_Fault):
+    kind: Literal["payload_fault"]
+    target: Target = "ebs"
+    fault: str = Field(description="The sim payload board's fault name, e.g. slide_jam, no_ir")
+
+
+class VehicleLinkDrop(_Fault):
+    kind: Literal["vehicle_link_drop"]
+    target: Target = "receiver"
+
+
+class ReceiverDrift(_Fault):
+    kind: Literal["receiver_drift"]
+    north_m_s: float = 0.0
+    east_m_s: float = 0.0
+
+
+Fault = Annotated[
+    MarkerOcclusion
+    | CameraDrop
+    | CameraLatency
+    | LinkLoss
+    | LinkPacketLoss
+    | GpsGlitch
+    | Gust
+    | PayloadFault
+    | VehicleLinkDrop
+    | ReceiverDrift,
+    Field(discriminator="kind"),
+]
+
+
+class Expectation(_Doc):
+    outcome: str = Field("delivered", description='"delivered", or the abort\'s named safe state')
+    max_wall_s: float | None = Field(None, gt=0.0)
+    max_keepout_violations: int | None = Field(None, ge=0)
+
+
+class Scenario(_Doc):
+    version: Literal[1] = Field(1, description="Scenario document version")
+    name: str = "nominal"
+    description: str = ""
+    seed: int = Field(0, ge=0)
+    timeout_s: float = Field(300.0, gt=0.0, description="Wall-clock limit of the whole run")
+    receiver_distance_m: float | None = Field(
+        None, gt=0.0, description="Override: receiver this far north of the EBS start"
+    )
+    vehicles: VehiclesSpec = Field(default_factory=VehiclesSpec)
+    wind: WindSpec = Field(default_factory=WindSpec)
+    gps: GpsSpec = Field(default_factory=GpsSpec)
+    camera: CameraSpec = Field(default_factory=CameraSpec)
+    link: LinkSpec = Field(default_factory=LinkSpec)
+    faults: tuple[Fault, ...] = ()
+    expect: Expectation = Field(default_factory=Expectation)
+
+    def receiver_start(self) -> StartPose:
+        if self.receiver_distance_m is None:
+            return self.vehicles.receiver
+        ebs = self.vehicles.ebs
+        return StartPose(
+            north_m=ebs.north_m + self.receiver_distance_m,
+            east_m=ebs.east_m,
+            yaw_deg=self.vehicles.receiver.yaw_deg,
+        )
+
+
+def scenario_json_schema() -> dict[str, Any]:
+    return Scenario.model_json_schema()
+
+
+def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{source}: top level must be a mapping, got {type(data).__name__}")
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as err:
+        lines = [f"{source}: invalid scenario ({err.error_count()} error(s))"]
+        for e in err.errors():
+            field = ".".join(str(p) for p in e["loc"]) or "<root>"
+            lines.append(f"  {field}: {e['msg']}")
+        raise ScenarioError("\n".join(lines)) from err
+
+
+def load_scenario(path: Path) -> Scenario:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as err:
+        raise ScenarioError(f"{path}: cannot read: {err.strerror or err}") from err
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise ScenarioError(f"{path}: not valid YAML: {err}") from err
+    return parse_scenario(data, str(path))
+
+
+def with_overrides(
+    scenario: Scenario,
+    seed: int | None = None,
+    wind_m_s: float | None = None,
+    gust_m_s: float | None = None,
+    receiver_distance_m: float | None = None,
+) -> Scenario:
+    """The scenario with command-line overrides applied (None leaves a field as it is)."""
+    update: dict[str, Any] = {}
+    if seed is not None:
+        update["seed"] = seed
+    if receiver_distance_m is not None:
+        update["receiver_distance_m"] = receiver_distance_m
+    wind: dict[str, Any] = {}
+    if wind_m_s is not None:
+        wind["speed_m_s"] = wind_m_s
+    if gust_m_s is not None:
+        wind["gust_sigma_m_s"] = gust_m_s
+    if wind:
+        update["wind"] = scenario.wind.model_copy(update=wind)
+    # Re-validate so the overrides meet the same bounds as the file.
+    return Scenario.model_validate({**scenario.model_dump(), **_dumped(update)})
+
+
+def _dumped(update: dict[str, Any]) -> dict[str, Any]:
+    return {k: (v.model_dump() if isinstance(v, BaseModel) else v) for k, v in update.items()}

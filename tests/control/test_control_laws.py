@@ -1,0 +1,252 @@
+"""Relative geometry, the filter, the lock law and the safety monitor as pure functions."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from aerobridge.control.estimator import FilterParams, PoseHistory, RelativeStateFilter
+from aerobridge.control.keepout import KeepOut
+from aerobridge.control.lock import LockGains, body_to_ned, lock_command
+from aerobridge.control.relative import (
+    CameraMount,
+    OwnPose,
+    ReceiverObservation,
+    board_in_camera,
+    observe_receiver,
+)
+from aerobridge.control.safety import SafetyLimits, SafetyMonitor
+from aerobridge.flight.types import VelocityBody
+from aerobridge.geometry import handoff_pose, wrap_deg
+
+MOUNT = CameraMount(45.0, 0.0, np.array([0.12, 0.0, 0.05]))
+angle = st.floats(-15.0, 15.0)
+yaw = st.floats(-180.0, 180.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(angle, angle, yaw, yaw, st.floats(-2, 2), st.floats(-2, 2), st.floats(-1, 1))
+def test_observe_inverts_board_in_camera(
+    roll: float, pitch: float, ebs_yaw: float, rec_yaw: float, dn: float, de: float, dd: float
+) -> None:
+    own = OwnPose(1.0, np.array([10.0, -3.0, -9.0]), np.zeros(3), roll, pitch, ebs_yaw)
+    p_rec = own.p_ned_m + np.array([dn, de, dd])
+    R, t = board_in_camera(p_rec, rec_yaw, own, MOUNT)
+    assert np.allclose(R.T @ R, np.eye(3), atol=1e-9)
+    obs = observe_receiver(R, t, own, MOUNT)
+    assert np.allclose(obs.p_ned_m, p_rec, atol=1e-9)
+    assert abs(wrap_deg(obs.yaw_deg - rec_yaw)) < 1e-6
+
+
+def test_handoff_pose_puts_receiver_on_the_optical_axis() -> None:
+    # At the handoff pose, facing the receiver, the 45 deg camera looks straight at it.
+    p_rec = np.array([0.0, 0.0, -8.0])
+    pose = handoff_pose(p_rec, 30.0, "back", 0.5, 0.5)
+    own = OwnPose(0.0, pose.p_ned_m, np.zeros(3), 0.0, 0.0, pose.yaw_deg)
+    mount = CameraMount(45.0, 0.0, np.zeros(3))
+    _, t = board_in_camera(p_rec, 30.0, own, mount)
+    assert (
+        abs(t[0]) < 1e-9 and abs(t[1]) < 1e-9 and math.isclose(t[2], math.sqrt(0.5), rel_tol=1e-9)
+    )
+
+
+def test_history_interpolates_and_bounds_extrapolation() -> None:
+    h = PoseHistory(1.0)
+    for i in range(11):
+        t = i * 0.1
+        h.add(
+            OwnPose(
+                t, np.array([t * 2.0, 0.0, 0.0]), np.array([2.0, 0, 0]), 0.0, 0.0, 170.0 + 20 * t
+            )
+        )
+    mid = h.at(0.55)
+    assert mid is not None and math.isclose(mid.p_ned_m[0], 1.1)
+    assert math.isclose(wrap_deg(mid.yaw_deg - (170.0 + 11.0)), 0.0, abs_tol=1e-9)  # across +-180
+    late = h.at(1.1)
+    assert late is not None and math.isclose(late.p_ned_m[0], 2.2)
+    assert h.at(2.0) is None
+    assert h.at(-5.0) is None
+
+
+def _moving_ebs_run(compensate: bool) -> float:
+    """EBS flies at 0.5 m/s north past a still receiver; frames arrive 100 ms after capture."""
+    rng = np.random.default_rng(0)
+    f = RelativeStateFilter(FilterParams(vision_position_std_m=0.003))
+    h = PoseHistory(1.0)
+    p_rec = np.array([5.0, 0.0, -8.0])
+    latency, errs = 0.1, []
+    for k in range(300):
+        t = k / 30.0
+        own_now = OwnPose(t, np.array([0.5 * t, -0.5, -8.5]), np.array([0.5, 0, 0]), 0.0, 0.0, 0.0)
+        h.add(own_now)
+        t_cap = t - latency
+        if t_cap < 0:
+            continue
+        own_then = OwnPose(
+            t_cap, np.array([0.5 * t_cap, -0.5, -8.5]), np.array([0.5, 0, 0]), 0.0, 0.0, 0.0
+        )
+        R, tv = board_in_camera(p_rec, 0.0, own_then, MOUNT)
+        tv = tv + rng.normal(0, 0.002, 3)
+        own_used = h.at(t_cap) if compensate else h.latest()
+        assert own_used is not None
+        obs = observe_receiver(R, tv, own_used, MOUNT)
+        f.update_vision(ReceiverObservation(t_cap, obs.p_ned_m, obs.yaw_deg))
+        est = f.estimate(t)
+        assert est is not None
+        if k > 100:
+            errs.append(float(np.linalg.norm(est.p_ned_m - p_rec)))
+    return float(np.mean(errs))
+
+
+def test_latency_compensation_removes_motion_bias() -> None:
+    with_comp, without = _moving_ebs_run(True), _moving_ebs_run(False)
+    assert with_comp < 0.005
+    assert without > 0.04  # 0.5 m/s x 100 ms
+
+
+def test_filter_rejects_outliers_and_tracks_a_slow_receiver() -> None:
+    rng = np.random.default_rng(1)
+    f = RelativeStateFilter(FilterParams(vision_position_std_m=0.005, reset_after_rejects=8))
+    v_rec = np.array([0.1, -0.05, 0.0])
+    rejected_outliers = 0
+    for k in range(600):
+        t = k / 30.0
+        p = np.array([1.0, 2.0, -8.0]) + v_rec * t
+        z = p + rng.normal(0, 0.005, 3)
+        outlier = k % 37 == 20
+        if outlier:
+            z = z + np.array([0.4, 0.0, 0.0])
+        ok = f.update_vision(ReceiverObservation(t, z, 10.0 + rng.normal(0, 0.5)))
+        if outlier and not ok:
+            rejected_outliers += 1
+    assert rejected_outliers == len([k for k in range(600) if k % 37 == 20])
+    est = f.estimate(20.0)
+    assert est is not None and est.confirmed
+    assert np.linalg.norm(est.p_ned_m - (np.array([1.0, 2.0, -8.0]) + v_rec * 20.0)) < 0.01
+    assert np.linalg.norm(est.v_ned_m_s - v_rec) < 0.03
+    assert abs(est.yaw_deg - 10.0) < 0.5
+
+
+def test_filter_reinitialises_after_a_real_jump() -> None:
+    f = RelativeStateFilter(FilterParams(reset_after_rejects=5))
+    for k in range(30):
+        f.update_vision(ReceiverObservation(k / 30, np.array([0.0, 0.0, -8.0]), 0.0))
+    results = [
+        f.update_vision(ReceiverObservation(1 + k / 30, np.array([1.0, 0.0, -8.0]), 0.0))
+        for k in range(6)
+    ]
+    assert results[:4] == [False] * 4 and results[4]
+    est = f.estimate(1.2)
+    assert est is not None and abs(est.p_ned_m[0] - 1.0) < 0.05
+
+
+def test_filter_fuses_receiver_velocity() -> None:
+    f = RelativeStateFilter()
+    f.update_vision(ReceiverObservation(0.0, np.zeros(3), 0.0))
+    for k in range(1, 20):
+        f.update_receiver_velocity(np.array([0.3, 0.0, 0.0]), k * 0.05)
+    est = f.estimate(1.0)
+    assert est is not None and est.v_ned_m_s[0] > 0.2
+
+
+def test_out_of_order_pose_is_dropped() -> None:
+    f = RelativeStateFilter()
+    f.update_vision(ReceiverObservation(1.0, np.zeros(3), 0.0))
+    assert not f.update_vision(ReceiverObservation(0.5, np.zeros(3), 0.0))
+
+
+GAINS = LockGains()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-5, 5), st.floats(-5, 5), st.floats(-5, 5), yaw, yaw)
+def test_lock_command_saturates(
+    dn: float, de: float, dd: float, target_yaw: float, ebs_yaw: float
+) -> None:
+    cmd = lock_command(
+        np.array([dn, de, dd]), target_yaw, np.zeros(3), ebs_yaw, np.zeros(3), GAINS, None, 0.05
+    )
+    assert math.hypot(cmd.forward_m_s, cmd.right_m_s) <= GAINS.max_horizontal_speed_m_s + 1e-9
+    assert abs(cmd.down_m_s) <= GAINS.max_vertical_speed_m_s + 1e-9
+    assert abs(cmd.yawspeed_deg_s) <= GAINS.max_yaw_rate_deg_s + 1e-9
+    v = body_to_ned(cmd, ebs_yaw)
+    err = np.array([dn, de, dd])
+    if np.linalg.norm(err[:2]) > 1e-6:
+        assert float(v[:2] @ err[:2]) > 0  # toward the target
+
+
+def test_lock_command_is_rate_limited() -> None:
+    prev = VelocityBody()
+    cmd = lock_command(np.array([5.0, 0, 0]), 0.0, np.zeros(3), 0.0, np.zeros(3), GAINS, prev, 0.05)
+    assert math.isclose(cmd.forward_m_s, GAINS.max_accel_m_s2 * 0.05)
+
+
+def test_lock_law_converges_within_paper_tolerance() -> None:
+    """Closed loop against a first-order velocity response with a 0.25 s lag."""
+    p, v, yaw_deg = np.array([1.0, -0.6, -0.3]), np.zeros(3), 40.0
+    target, target_yaw = np.zeros(3), 0.0
+    prev: VelocityBody | None = None
+    dt = 0.05
+    for _ in range(400):
+        cmd = lock_command(target, target_yaw, p, yaw_deg, np.zeros(3), GAINS, prev, dt)
+        prev = cmd
+        v += (body_to_ned(cmd, yaw_deg) - v) * dt / 0.25
+        p = p + v * dt
+        yaw_deg += cmd.yawspeed_deg_s * dt
+    assert np.linalg.norm(p - target) < 0.005
+    assert abs(yaw_deg - target_yaw) < 0.5
+
+
+LIMITS = SafetyLimits()
+MON = SafetyMonitor(LIMITS)
+
+
+@settings(max_examples=500, deadline=None)
+@given(
+    st.floats(0.0, 360.0),
+    st.floats(LIMITS.keepout_radius_m, LIMITS.near_radius_m - 0.01),
+    st.floats(-3, 3),
+    st.floats(-3, 3),
+    st.floats(-2, 2),
+    yaw,
+)
+def test_no_setpoint_drives_into_the_keepout(
+    az: float, r: float, fwd: float, right: float, down: float, ebs_yaw: float
+) -> None:
+    rec = np.array([2.0, 1.0, -8.0])
+    p = rec + np.array([r * math.cos(math.radians(az)), r * math.sin(math.radians(az)), -0.5])
+    d = MON.filter(VelocityBody(fwd, right, down, 5.0), p, ebs_yaw, rec, 0.0, True)
+    v = body_to_ned(d.setpoint, ebs_yaw)
+    ahead = p + v * LIMITS.keepout_lookahead_s
+    assert (
+        KeepOut(rec, LIMITS.keepout_radius_m).segment_distance(p, ahead)
+        >= min(r, LIMITS.keepout_radius_m) - 1e-9
+    )
+    assert math.hypot(v[0], v[1]) <= LIMITS.near_speed_m_s + 1e-9
+
+
+def test_inside_the_keepout_only_escape_is_allowed() -> None:
+    rec = np.array([0.0, 0.0, -8.0])
+    p = np.array([0.2, 0.0, -8.6])
+    d = MON.filter(VelocityBody(-0.5, 0.0, 0.3, 0.0), p, 0.0, rec, 0.0, True)
+    v = body_to_ned(d.setpoint, 0.0)
+    assert d.action == "escape" and v[0] > 0 and abs(v[1]) < 1e-9 and v[2] <= 0
+
+
+def test_stale_vision_holds_then_aborts() -> None:
+    rec = np.array([0.0, 0.0, -8.0])
+    p = np.array([-0.5, 0.0, -8.5])
+    cmd = VelocityBody(0.2, 0.1, 0.0, 3.0)
+    fresh = MON.filter(cmd, p, 0.0, rec, 0.05, True)
+    assert fresh.setpoint == cmd and fresh.abort_reason is None
+    stale = MON.filter(cmd, p, 0.0, rec, LIMITS.vision_stale_s + 0.01, True)
+    assert (
+        stale.setpoint == VelocityBody() and stale.action == "hold" and stale.abort_reason is None
+    )
+    lost = MON.filter(cmd, p, 0.0, rec, LIMITS.lock_lost_abort_s + 0.01, True)
+    assert lost.setpoint == VelocityBody() and lost.abort_reason is not None
+    # Vision not required (GPS approach): the age does not matter.
+    assert MON.filter(cmd, p, 0.0, rec, None, False).setpoint == cmd

@@ -1,0 +1,74 @@
+"""The whole handoff in the simulator: ``aerobridge ebs run`` and the receiver mission as separate
+processes, native MAVSDK to the simulated PX4-like vehicles, the camera server's rendered frames
+through the real vision pipeline, the payload boards' serial protocol, the signed link.
+
+About a minute of wall time, so it runs when ``AEROBRIDGE_E2E=1`` (``-m slow`` selects it).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+from aerobridge.missions.outcomes import SafeState
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(os.environ.get("AEROBRIDGE_E2E") != "1", reason="set AEROBRIDGE_E2E=1"),
+]
+
+
+def _commands(ebs_cfg: Path, rec_cfg: Path, _ctx: object) -> tuple[list[str], list[str]]:
+    py = [sys.executable, "-m"]
+    return (
+        [*py, "aerobridge", "ebs", "run", "--config", str(ebs_cfg), "--sorties", "1"],
+        [*py, "aerobridge.missions.receiver_main", "--config", str(rec_cfg)],
+    )
+
+
+@pytest.mark.timeout(400)
+async def test_full_handoff_in_the_simulator(tmp_path: Path) -> None:
+    from aerobridge.log import read_flight_log
+    from aerobridge.sim.orchestrate import SimOptions, run_sim
+    from aerobridge.sim.scenario import Scenario
+
+    result = await run_sim(
+        SimOptions(
+            scenario=Scenario(),
+            run_dir=tmp_path,
+            free_ports=True,
+            app_commands=_commands,
+            end_grace_s=60.0,
+        )
+    )
+    s = result.summary
+    assert s["outcome"] == "delivered", s
+    assert s["keepout_violations"] == 0
+    assert s["batteries"] == {
+        "ebs_magazine_before": 3,
+        "ebs_magazine_after": 2,
+        "receiver_received": 1,
+    }
+    assert s["exit_codes"]["receiver"] == 0
+    ebs_log = next((tmp_path / "ebs").glob("*.jsonl"))
+    phases = [
+        (e["phase"], e["result"]) for e in read_flight_log(ebs_log) if e["event"] == "phase.exited"
+    ]
+    assert phases[:7] == [
+        (p, "success")
+        for p in ("wait_request", "takeoff", "transit", "descend", "acquire", "lock", "handoff")
+    ]
+    dispense = next(e for e in read_flight_log(ebs_log) if e["event"] == "payload.dispense.start")
+    assert dispense["error_m"] <= 0.02
+    assert (
+        SafeState.LANDED.value
+        in {
+            e.get("safe_state")
+            for e in read_flight_log(ebs_log)
+            if e["event"] == "mission.completed"
+        }
+        or s["exit_codes"]["ebs"] != 0
+    )  # the run may stop the EBS on its way home

@@ -1,0 +1,394 @@
+"""Both missions against fakes on simulated time: the ordered event trace of a nominal handoff
+and of every abort path, each ending in its named safe state with both slides closed."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import Callable, MutableMapping, Sequence
+from typing import Any
+
+import pytest
+from structlog.testing import capture_logs
+
+from aerobridge.flight.types import FlightMode
+from aerobridge.missions.fakes import PayloadFaults
+from aerobridge.missions.outcomes import SafeState
+from aerobridge.missions.ports import SlideState
+from tests.missions.missions_world import World, make_world, start_receiver_flying
+
+Logs = Sequence[MutableMapping[str, Any]]
+
+KEY_EVENTS = {
+    "phase.entered",
+    "phase.exited",
+    "mission.aborted",
+    "mission.completed",
+}
+
+
+def trace(logs: Logs, component: str) -> list[tuple[str, ...]]:
+    out: list[tuple[str, ...]] = []
+    for e in logs:
+        if e.get("component") != component or e["event"] not in KEY_EVENTS:
+            continue
+        if e["event"] == "phase.entered":
+            out.append(("entered", e["phase"]))
+        elif e["event"] == "phase.exited":
+            out.append(("exited", e["phase"], e["result"]))
+        elif e["event"] == "mission.aborted":
+            out.append(("aborted", e["phase"], e["safe_state"]))
+        else:
+            out.append(("completed", e["safe_state"]))
+    return out
+
+
+def events(logs: Logs, component: str) -> list[str]:
+    return [e["event"] for e in logs if e.get("component") == component]
+
+
+def sortie(*phases_ok: str) -> list[tuple[str, ...]]:
+    out: list[tuple[str, ...]] = []
+    for p in phases_ok:
+        out += [("entered", p), ("exited", p, "success")]
+    return out
+
+
+EBS_TO_LOCK = ("wait_request", "takeoff", "transit", "descend", "acquire")
+
+
+class Watch:
+    """Samples the true geometry every 50 ms of simulated time; fires faults on phase entry."""
+
+    def __init__(self, world: World) -> None:
+        self.world = world
+        self.min_keepout_m = math.inf
+        self.triggers: list[tuple[str, Callable[[], None]]] = []
+        self.fired: list[str] = []
+
+    def on_phase(self, name: str, action: Callable[[], None]) -> None:
+        self.triggers.append((name, action))
+
+    async def run(self) -> None:
+        w = self.world
+        while True:
+            await w.clock.sleep(0.05)
+            e = w.ebs_vehicle.truth
+            for v in (w.rec_vehicle, w.rec2_vehicle):
+                if v is not None and e.in_air and v.truth.in_air:
+                    r = v.truth
+                    self.min_keepout_m = min(
+                        self.min_keepout_m, math.hypot(*(e.p_ned_m[0:2] - r.p_ned_m[0:2]))
+                    )
+            current = w.ebs.runner.current
+            for name, action in list(self.triggers):
+                if current is not None and current.name == name:
+                    self.triggers.remove((name, action))
+                    self.fired.append(name)
+                    action()
+
+
+async def fly(
+    world: World, watch: Watch | None = None, stop_ebs_when_receiver_done: bool = False
+) -> None:
+    watch = watch or Watch(world)
+    await start_receiver_flying(world)
+    watcher = asyncio.create_task(watch.run())
+
+    async def ebs() -> None:
+        world.results["ebs"] = await world.ebs.run(sorties=1)
+
+    async def rec() -> None:
+        world.results["receiver"] = await world.receiver.run()
+        if stop_ebs_when_receiver_done:
+            world.ebs.request_stop("test over")
+
+    async def rec2() -> None:
+        if world.receiver2 is not None:
+            world.results["receiver2"] = await world.receiver2.run()
+
+    try:
+        await asyncio.wait_for(asyncio.gather(ebs(), rec(), rec2()), 120.0)
+    finally:
+        watcher.cancel()
+    assert watch.min_keepout_m > world.ebs.ctx.m.safety.keepout_radius_m
+
+
+def assert_slides_closed(world: World) -> None:
+    assert world.ebs_payload.slide_state() is SlideState.CLOSED
+    assert world.rec_payload.slide_state() is SlideState.CLOSED
+
+
+async def test_nominal_handoff_trace() -> None:
+    world = make_world(seed=1)
+    with capture_logs() as logs:
+        await fly(world)
+    assert trace(logs, "ebs") == [
+        *sortie(*EBS_TO_LOCK, "lock", "handoff", "back_off", "return"),
+        ("completed", "landed"),
+    ]
+    assert trace(logs, "receiver") == [
+        *sortie("request", "hold_for_service", "resume"),
+        ("completed", "holding"),
+    ]
+    # (A go-round may come first when the GPS errors put the EBS off-side: tested below.)
+    ebs_events = [
+        e
+        for e in events(logs, "ebs")
+        if e.startswith(("handoff.", "payload.", "request.", "vision.", "lock."))
+        and e != "lock.go_round"
+    ]
+    assert ebs_events == [
+        "request.received",
+        "request.accepted",
+        "vision.acquired",
+        "lock.acquired",
+        "handoff.prepare",
+        "handoff.ready",
+        "handoff.commit",
+        "payload.slide.opening",
+        "payload.dispense.start",
+        "payload.dispense.done",
+        "handoff.received",
+        "payload.slide.closed",
+        "handoff.done",
+    ]
+    rec_events = [e for e in events(logs, "receiver") if e.startswith(("handoff.", "payload."))]
+    assert rec_events == [
+        "handoff.prepare",
+        "handoff.ready",
+        "handoff.commit",
+        "payload.slide.opening",
+        "payload.slide.open",
+        "handoff.received",
+        "payload.slide.closed",
+        "handoff.done",
+    ]
+    assert_slides_closed(world)
+    assert await world.ebs_payload.slots() == (False, True, True)
+    assert world.rec_payload.ir_blocked()  # the battery is aboard
+    assert world.results["ebs"].safe_state is SafeState.LANDED
+    assert not world.ebs_vehicle.truth.in_air
+    # The dispense happened at the handoff pose within the paper's tolerance.
+    start = next(e for e in logs if e["event"] == "payload.dispense.start")
+    assert start["error_m"] <= 0.02
+    # Each phase change reached the ground station as a STATUSTEXT.
+    texts = [t for _, t in world.ebs_vehicle.status_texts]
+    assert "EBS: lock" in texts and "EBS: handoff" in texts
+
+
+async def _run_abort(world: World, phase: str, action: Callable[[World], None]) -> Logs:
+    watch = Watch(world)
+    watch.on_phase(phase, lambda: action(world))
+    with capture_logs() as logs:
+        await fly(world, watch)
+    assert watch.fired == [phase]
+    assert_slides_closed(world)
+    return logs
+
+
+@pytest.mark.parametrize(
+    ("phase", "fault", "failed_phase", "result", "safe_state", "reason"),
+    [
+        # Marker lost while locking: lens covered, no pose for lock_lost_abort_s.
+        (
+            "lock",
+            lambda w: setattr(w.camera, "blind", True),
+            "lock",
+            "timeout",
+            "returning",
+            "marker lost",
+        ),
+        # Link lost during the handoff: the receiver goes quiet.
+        (
+            "handoff",
+            lambda w: w.net.set_down(True),
+            "handoff",
+            "interrupted",
+            "returning",
+            "link lost",
+        ),
+        # PX4 left offboard by itself (failsafe or pilot): stop commanding.
+        (
+            "lock",
+            lambda w: w.ebs_vehicle.inject_mode(FlightMode.HOLD),
+            "lock",
+            "deactivated",
+            "autopilot",
+            "offboard deactivated",
+        ),
+        # The vehicle stops talking to the companion computer.
+        (
+            "handoff",
+            lambda w: w.ebs_vehicle.set_link_up(False),
+            "handoff",
+            "interrupted",
+            "autopilot",
+            "vehicle connection lost",
+        ),
+        # Battery below the abort threshold in the air.
+        (
+            "acquire",
+            lambda w: w.ebs_vehicle.set_battery_percent(20.0),
+            "acquire",
+            "interrupted",
+            "returning",
+            "battery low",
+        ),
+        # SIGTERM / Ctrl-C in the air.
+        (
+            "handoff",
+            lambda w: w.ebs.request_stop("SIGTERM"),
+            "handoff",
+            "interrupted",
+            "returning",
+            "stop requested",
+        ),
+    ],
+    ids=[
+        "lost_marker",
+        "lost_link",
+        "offboard_deactivated",
+        "vehicle_lost",
+        "battery_low",
+        "sigterm",
+    ],
+)
+async def test_ebs_abort_paths(
+    phase: str,
+    fault: Callable[[World], None],
+    failed_phase: str,
+    result: str,
+    safe_state: str,
+    reason: str,
+) -> None:
+    world = make_world(seed=3)
+    logs = await _run_abort(world, phase, fault)
+    before = (
+        EBS_TO_LOCK[: EBS_TO_LOCK.index(failed_phase)]
+        if failed_phase in EBS_TO_LOCK
+        else EBS_TO_LOCK
+    )
+    if failed_phase == "handoff":
+        before = (*EBS_TO_LOCK, "lock")
+    assert trace(logs, "ebs") == [
+        *sortie(*before),
+        ("entered", failed_phase),
+        ("exited", failed_phase, result),
+        ("aborted", failed_phase, safe_state),
+    ]
+    aborted = next(e for e in logs if e["event"] == "mission.aborted" and e["component"] == "ebs")
+    assert reason in aborted["reason"]
+    assert world.results["ebs"].safe_state.value == safe_state
+    # The receiver ends holding with its slide closed, whatever broke on the EBS side.
+    assert trace(logs, "receiver") == [
+        *sortie("request"),
+        ("entered", "hold_for_service"),
+        ("exited", "hold_for_service", "interrupted"),
+        ("aborted", "hold_for_service", "holding"),
+    ]
+    assert world.rec_vehicle.truth.mode is FlightMode.HOLD
+    if safe_state == "returning":
+        assert world.ebs_vehicle.truth.mode is FlightMode.RETURN_TO_LAUNCH
+
+
+async def test_payload_fault_aborts_and_closes_both_slides() -> None:
+    world = make_world(seed=4, ebs_faults=PayloadFaults(slide_jam=True))
+    with capture_logs() as logs:
+        await fly(world)
+    assert trace(logs, "ebs")[-3:] == [
+        ("entered", "handoff"),
+        ("exited", "handoff", "rejected"),
+        ("aborted", "handoff", "returning"),
+    ]
+    aborted = next(e for e in logs if e["event"] == "mission.aborted" and e["component"] == "ebs")
+    assert "payload fault" in aborted["reason"]
+    rec_events = [e for e in events(logs, "receiver") if e.startswith(("handoff.", "payload."))]
+    # The receiver had opened on the commit; the EBS abort made it close again.
+    assert rec_events[-3:] == [
+        "payload.slide.opening",
+        "payload.slide.open",
+        "payload.slide.closed",
+    ]
+    assert trace(logs, "receiver")[-1] == ("aborted", "hold_for_service", "holding")
+    assert_slides_closed(world)
+    assert await world.ebs_payload.slots() == (True, True, True)
+
+
+async def test_marker_never_seen_search_is_bounded() -> None:
+    # A small search grid keeps the test short; the bound is what is tested.
+    world = make_world(
+        seed=5, mission_overrides={"search": {"pattern_radius_m": 0.8, "max_attempts": 2}}
+    )
+    world.camera.blind = True
+    with capture_logs() as logs:
+        await fly(world)
+    assert trace(logs, "ebs") == [
+        *sortie(*EBS_TO_LOCK[:-1]),
+        ("entered", "acquire"),
+        ("exited", "acquire", "timeout"),
+        ("aborted", "acquire", "returning"),
+    ]
+    patterns = [e for e in logs if e["event"] == "search.pattern"]
+    assert [p["attempt"] for p in patterns] == [1, 2]
+    assert "not found in 2 search rounds" in world.results["ebs"].reason
+    assert_slides_closed(world)
+
+
+async def test_unsigned_request_is_rejected_with_reason() -> None:
+    world = make_world(seed=6, signed=False)
+    with capture_logs() as logs:
+        await fly(world, stop_ebs_when_receiver_done=True)
+    rejected = [e for e in logs if e["event"] == "request.rejected" and e["component"] == "ebs"]
+    assert rejected and rejected[0]["reason"] == "not signed with the fleet key"
+    assert trace(logs, "receiver") == [
+        ("entered", "request"),
+        ("exited", "request", "rejected"),
+        ("aborted", "request", "holding"),
+    ]
+    assert trace(logs, "ebs") == [
+        ("entered", "wait_request"),
+        ("exited", "wait_request", "interrupted"),
+        ("aborted", "wait_request", "landed"),
+    ]
+    assert not world.ebs_vehicle.truth.armed
+
+
+async def test_go_round_when_receiver_turned_never_crosses_keepout() -> None:
+    world = make_world(seed=7)
+
+    def turn() -> None:
+        # The receiver yaws 100 deg while the EBS is on its way down: it arrives off-side.
+        r = world.rec_vehicle.truth
+        r.yaw_deg = (r.yaw_deg + 100.0 + 180.0) % 360.0 - 180.0
+
+    watch = Watch(world)
+    watch.on_phase("descend", turn)
+    with capture_logs() as logs:
+        await fly(world, watch)
+    assert [e["event"] for e in logs if e["event"].startswith("lock.")] == [
+        "lock.go_round",
+        "lock.acquired",
+    ]
+    assert trace(logs, "ebs")[-1] == ("completed", "landed")
+    assert world.rec_payload.ir_blocked()
+
+
+async def test_two_receivers_served_in_one_sortie() -> None:
+    world = make_world(seed=2, second_receiver_ned_m=(10.0, 30.0))
+    with capture_logs() as logs:
+        await fly(world)
+    near = ("transit", "descend", "acquire", "lock", "handoff", "back_off")
+    assert trace(logs, "ebs") == [
+        *sortie("wait_request", "takeoff", *near, *near, "return"),
+        ("completed", "landed"),
+    ]
+    accepted = [e["receiver"] for e in logs if e["event"] == "request.accepted"]
+    done = [e["receiver"] for e in logs if e["event"] == "handoff.done"]
+    assert sorted(accepted) == [2, 3] and done == accepted  # served in the order accepted
+    assert await world.ebs_payload.slots() == (False, False, True)
+    assert world.rec2_payload is not None
+    assert world.rec_payload.ir_blocked() and world.rec2_payload.ir_blocked()
+    assert world.results["receiver"].completed and world.results["receiver2"].completed
+    assert_slides_closed(world)
+    assert world.rec2_payload.slide_state() is SlideState.CLOSED

@@ -1,0 +1,105 @@
+"""Scenario documents: the shipped files validate, bad ones are named errors, the schema is current."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from aerobridge.sim.scenario import (
+    Gust,
+    Scenario,
+    ScenarioError,
+    load_scenario,
+    parse_scenario,
+    scenario_json_schema,
+    with_overrides,
+)
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+
+
+@pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.yaml")), ids=lambda p: p.stem)
+def test_shipped_scenarios_validate(path: Path) -> None:
+    scenario = load_scenario(path)
+    assert scenario.version == 1
+    assert scenario.name == path.stem
+
+
+def test_there_are_a_handful() -> None:
+    assert len(list(SCENARIOS.glob("*.yaml"))) >= 5
+
+
+def test_schema_file_is_current() -> None:
+    shipped = json.loads((SCENARIOS / "scenario.schema.json").read_text())
+    assert shipped == scenario_json_schema()
+
+
+def test_faults_are_discriminated_by_kind() -> None:
+    s = parse_scenario(
+        {
+            "faults": [
+                {"kind": "gust", "when": {"at_s": 3}, "speed_m_s": 5, "duration_s": 2},
+                {"kind": "camera_drop", "when": {"on_phase": "lock"}},
+            ]
+        }
+    )
+    assert isinstance(s.faults[0], Gust)
+    assert s.faults[1].when.on_phase == "lock"
+
+
+@pytest.mark.parametrize(
+    ("doc", "field"),
+    [
+        ({"version": 2}, "version"),
+        ({"wind": {"speed_m_s": -1}}, "wind.speed_m_s"),
+        ({"windd": {}}, "windd"),
+        ({"faults": [{"kind": "nope", "when": {"at_s": 0}}]}, "faults.0"),
+        ({"faults": [{"kind": "camera_drop", "when": {}}]}, "faults.0.camera_drop.when"),
+        ({"faults": [{"kind": "camera_drop", "when": {"at_s": 1, "on_phase": "x"}}]}, "when"),
+    ],
+)
+def test_bad_documents_name_the_field(doc: dict, field: str) -> None:
+    with pytest.raises(ScenarioError) as err:
+        parse_scenario(doc, "bad.yaml")
+    assert "bad.yaml" in str(err.value)
+    assert field in str(err.value)
+
+
+def test_overrides_apply_and_revalidate() -> None:
+    s = with_overrides(Scenario(), seed=7, wind_m_s=4.0, gust_m_s=1.5, receiver_distance_m=30.0)
+    assert (s.seed, s.wind.speed_m_s, s.wind.gust_sigma_m_s) == (7, 4.0, 1.5)
+    assert s.receiver_start().north_m == pytest.approx(30.0)
+    with pytest.raises(Exception):  # noqa: B017 - pydantic's ValidationError
+        with_overrides(Scenario(), wind_m_s=-3.0)
+
+
+def test_wind_direction_is_meteorological() -> None:
+    n, e, _ = Scenario.model_validate(
+        {"wind": {"speed_m_s": 4, "from_direction_deg": 270}}
+    ).wind.steady_ned_m_s()
+    assert e == pytest.approx(4.0)
+    assert n == pytest.approx(0.0, abs=1e-9)
+
+
+def test_sim_cli_bad_scenario_is_exit_code_2(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from aerobridge.cli import app
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("version: 1\nwind: {speed_m_s: -4}\n")
+    result = CliRunner().invoke(app, ["sim", "--scenario", str(bad), "--report", str(tmp_path)])
+    assert result.exit_code == 2
+    assert "wind.speed_m_s" in result.output
+
+
+def test_scenario_schema_command_prints_the_schema() -> None:
+    from typer.testing import CliRunner
+
+    from aerobridge.cli import app
+
+    result = CliRunner().invoke(app, ["sim", "scenario-schema"])
+    assert result.exit_code == 0
+    assert json.loads(result.output) == scenario_json_schema()
