@@ -9,12 +9,9 @@ import typer
 
 from aerobridge.cli.apps import ebs_app
 from aerobridge.cli.common import ConfigOption, fail, load_config_or_exit, setup_logging
-from aerobridge.flight.errors import FlightError
-from aerobridge.hw.errors import PayloadError
-from aerobridge.link.errors import LinkError
-from aerobridge.missions.preflight import EbsPreflight, Verdict
-from aerobridge.missions.service import run_ebs_service
-from aerobridge.vision.errors import VisionError
+
+# The mission modules import every subsystem (MAVSDK, OpenCV, serial, the link); they are
+# imported inside the commands so `aerobridge --help` and the other commands never pay for them.
 
 
 @ebs_app.command("run")
@@ -28,6 +25,12 @@ def run(
 
     Exit code 0 when the service ended with every sortie completed, 1 after an abort.
     """
+    from aerobridge.flight.errors import FlightError
+    from aerobridge.hw.errors import PayloadError
+    from aerobridge.link.errors import LinkError
+    from aerobridge.missions.service import run_ebs_service
+    from aerobridge.vision.errors import VisionError
+
     cfg = load_config_or_exit(config)
     log_path = setup_logging(cfg, "ebs")
     typer.echo(f"flight log: {log_path}", err=True)
@@ -51,6 +54,8 @@ def check(
 
     Prints one line per item; exit code 0 when nothing is NO-GO, 1 otherwise.
     """
+    from aerobridge.missions.preflight import EbsPreflight, Verdict
+
     cfg = load_config_or_exit(config)
     setup_logging(cfg, "ebs-check")
     items = asyncio.run(EbsPreflight(cfg).run(timeout_s))

@@ -41,8 +41,15 @@ def _parse_position(text: str) -> tuple[float, float, float]:
 @receiver_app.command("request")
 def request(
     config: Path | None = ConfigOption,
-    position: str = typer.Option(
-        ..., "--position", help="LAT,LON,ALT_AMSL of this drone (until the vehicle is wired in)"
+    position: str | None = typer.Option(
+        None,
+        "--position",
+        help="Link-only dry run at LAT,LON,ALT_AMSL: no vehicle or payload board, stand-in slide "
+        "and IR (for checking the link and key against a live EBS); without it the full "
+        "receiver mission runs on the configured vehicle and payload board",
+    ),
+    wind_mps: float = typer.Option(
+        0.0, "--wind-mps", min=0.0, help="Wind estimate reported to the EBS (m/s)"
     ),
     heading_deg: float = typer.Option(0.0, "--heading", help="Heading, deg from north"),
     h_acc_m: float = typer.Option(1.0, "--h-acc", help="Horizontal accuracy (m, 1 sigma)"),
@@ -62,6 +69,9 @@ def request(
     Exit code 0 on a delivered battery, 3 when the EBS rejects, 1 on abort or link loss.
     """
     cfg = load_config_or_exit(config)
+    if position is None:
+        setup_logging(cfg, "receiver")
+        raise typer.Exit(_run_mission(cfg, wind_mps))
     setup_logging(cfg, "receiver-request")
     lat, lon, alt = _parse_position(position)
     try:
@@ -103,6 +113,21 @@ def request(
     if isinstance(outcome, Completed):
         raise typer.Exit(EXIT_DELIVERED)
     raise typer.Exit(EXIT_REJECTED if isinstance(outcome, Rejected) else EXIT_FAILED)
+
+
+def _run_mission(cfg: AppConfig, wind_mps: float) -> int:
+    """The full receiver mission (vehicle, payload board, link); returns the exit code."""
+    # Imported here so that `aerobridge --help` does not load MAVSDK.
+    from aerobridge.flight.errors import FlightError
+    from aerobridge.hw.errors import PayloadError
+    from aerobridge.missions.service import run_receiver_request
+
+    try:
+        return asyncio.run(run_receiver_request(cfg, wind_mps))
+    except KeyFileError as err:
+        fail(str(err))
+    except (FlightError, PayloadError, LinkError) as err:
+        fail(f"{type(err).__name__}: {err}", code=EXIT_FAILED)
 
 
 async def _run(

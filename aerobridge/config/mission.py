@@ -68,15 +68,23 @@ class SafetyConfig(Section):
 
 
 class LockGainsConfig(Section):
-    """Body-velocity lock law: v = v_receiver + kp * error, saturated and rate limited."""
+    """Body-velocity lock law: v = v_receiver + kp * error + kv * (v_receiver - v_ebs), saturated
+    and rate limited (``aerobridge.control.lock``)."""
 
-    kp_position_1_s: float = Field(1.2, gt=0)
+    kp_position_1_s: float = Field(3.0, gt=0)
     kp_yaw_1_s: float = Field(1.5, gt=0)
     max_horizontal_speed_m_s: float = Field(0.5, gt=0)
     max_vertical_speed_m_s: float = Field(0.3, gt=0)
     max_yaw_rate_deg_s: float = Field(30.0, gt=0)
     max_accel_m_s2: float = Field(1.5, gt=0, description="Setpoint rate limit")
     max_yaw_accel_deg_s2: float = Field(90.0, gt=0)
+    kv_velocity: float = Field(
+        2.0,
+        ge=0,
+        description="Holding the handoff pose: relative-velocity feedback that compensates the "
+        "autopilot's velocity lag, so the EBS keeps up with a receiver whose GPS hold wanders "
+        "by centimetres per second; 0: plain P plus feed-forward",
+    )
 
 
 class ApproachGainsConfig(Section):
@@ -97,7 +105,12 @@ class FilterConfig(Section):
     vision_yaw_std_deg: float = Field(1.0, gt=0)
     receiver_accel_std_m_s2: float = Field(0.3, gt=0, description="Process noise: receiver drift")
     receiver_yaw_rate_std_deg_s: float = Field(3.0, gt=0)
-    status_velocity_std_m_s: float = Field(0.15, gt=0, description="Receiver's own velocity")
+    status_velocity_std_m_s: float = Field(
+        0.03,
+        gt=0,
+        description="Receiver's own (EKF) velocity: good to a few cm/s, and the best source of "
+        "the velocity feed-forward (differentiating vision positions lags)",
+    )
     gate_chi2: float = Field(16.0, gt=0, description="Mahalanobis gate for a vision pose (3 dof)")
     yaw_gate_deg: float = Field(15.0, gt=0)
     reset_after_rejects: int = Field(8, ge=1, description="Consecutive rejects -> re-initialise")
@@ -154,7 +167,13 @@ class TimeoutsConfig(Section):
 class EbsMissionConfig(Section):
     control_rate_hz: float = Field(20.0, gt=0, le=200)
     max_deliveries_per_sortie: int = Field(3, ge=1, le=3, description="Magazine of three")
-    open_delay_s: float = Field(1.0, gt=0, description="COMMIT -> both slides open this later")
+    open_delay_s: float = Field(
+        0.5,
+        gt=0,
+        description="COMMIT -> both slides open this later: covers the COMMIT's delivery and "
+        "one retry (link.ack_timeout_s 0.2 s); the EBS still dispenses only once the "
+        "receiver reports its slide open",
+    )
     backoff_up_m: float = Field(1.0, ge=0)
     backoff_out_m: float = Field(1.5, ge=0)
     go_round_threshold_deg: float = Field(25.0, gt=0, description="Off-side by more -> go round")
@@ -174,7 +193,9 @@ class ReceiverMissionConfig(Section):
 
     request_retry_s: float = Field(1.0, gt=0)
     request_attempts: int = Field(10, ge=1)
-    status_period_s: float = Field(0.2, gt=0)
+    status_period_s: float = Field(
+        0.05, gt=0, description="Status stream period: its velocity feeds the EBS's lock law"
+    )
     steady_speed_m_s: float = Field(0.15, gt=0, description="Holding steadily: slower than this")
     steady_s: float = Field(1.0, gt=0, description="... for this long")
     ready_wait_s: float = Field(3.0, gt=0, description="Wait this long to become steady")

@@ -30,7 +30,7 @@ class FilterParams:
     vision_yaw_std_deg: float = 1.0
     receiver_accel_std_m_s2: float = 0.3
     receiver_yaw_rate_std_deg_s: float = 3.0
-    status_velocity_std_m_s: float = 0.15
+    status_velocity_std_m_s: float = 0.03
     gate_chi2: float = 16.0
     yaw_gate_deg: float = 15.0
     reset_after_rejects: int = 8
@@ -203,9 +203,14 @@ class RelativeStateFilter:
     def update_receiver_velocity(self, v_ned_m_s: Vec3, t_s: float) -> None:
         """Fuse the receiver's own reported velocity (its streamed status)."""
         s = self._s
-        if s is None or t_s < s.t_s:
+        if s is None:
             return
-        self._predict(t_s)
+        # Applied at the filter's own time (the latest vision capture, a frame latency back)
+        # rather than advancing it to the status's arrival: advanced, every frame captured
+        # before that arrival would be refused as out of order, and with the status streamed
+        # at 20 Hz that is most frames. A hovering receiver's velocity barely changes in 50 ms.
+        if t_s < s.t_s - 0.5:
+            return
         H = np.zeros((3, 6))
         H[:, 3:6] = np.eye(3)
         R = np.eye(3) * self.params.status_velocity_std_m_s**2

@@ -1,7 +1,11 @@
 """The lock controller: body velocity and yaw rate toward a target pose, saturated and rate limited.
 
-v_ned = v_feedforward + kp * (p_target - p_ebs); horizontal speed saturated as a vector (so the
-direction is kept), vertical separately; yaw rate = kp_yaw * yaw error, saturated. The change per
+v_ned = v_feedforward + kp * (p_target - p_ebs) + kv * (v_feedforward - v_ebs); horizontal speed
+saturated as a vector (so the direction is kept), vertical separately. The ``kv`` term is lag
+compensation: the autopilot tracks a velocity setpoint with a first-order lag (~0.4 s), so a
+receiver that changes its drift leaves the EBS behind by centimetres; feeding back the relative
+velocity makes the EBS's velocity response about (1 + kv) times quicker without raising kp (which
+would amplify vision noise). It is used only while holding the handoff pose (``v_ebs`` given); yaw rate = kp_yaw * yaw error, saturated. The change per
 step is limited (acceleration and yaw acceleration) so a jump in the estimate never becomes a jerk.
 The NED velocity is turned into body forward/right with the EBS's current yaw, as the paper drives
 with vel_x / vel_y / yaw_rate.
@@ -27,6 +31,7 @@ class LockGains:
     max_yaw_rate_deg_s: float = 30.0
     max_accel_m_s2: float = 1.5
     max_yaw_accel_deg_s2: float = 90.0
+    kv_velocity: float = 0.0  # relative-velocity feedback (lag compensation), dimensionless
 
 
 def ned_to_body(v_ned_m_s: Vec3, yaw_deg: float) -> tuple[float, float, float]:
@@ -100,10 +105,15 @@ def lock_command(
     gains: LockGains,
     prev: VelocityBody | None,
     dt_s: float,
+    v_ebs_ned_m_s: Vec3 | None = None,
 ) -> VelocityBody:
-    """One step of the law. ``prev`` is the last command sent (None on the first step)."""
+    """One step of the law. ``prev`` is the last command sent (None on the first step);
+    ``v_ebs_ned_m_s`` (the EBS's own velocity) enables the ``kv`` lag compensation."""
     err = np.asarray(p_target_ned_m, dtype=np.float64) - np.asarray(p_ebs_ned_m, dtype=np.float64)
-    v = np.asarray(v_feedforward_ned_m_s, dtype=np.float64) + gains.kp_position_1_s * err
+    v_ff = np.asarray(v_feedforward_ned_m_s, dtype=np.float64)
+    v = v_ff + gains.kp_position_1_s * err
+    if v_ebs_ned_m_s is not None and gains.kv_velocity > 0:
+        v = v + gains.kv_velocity * (v_ff - np.asarray(v_ebs_ned_m_s, dtype=np.float64))
     v = saturate_ned(v, gains.max_horizontal_speed_m_s, gains.max_vertical_speed_m_s)
     fwd, right, down = ned_to_body(v, yaw_ebs_deg)
     yaw_rate = _clamp(

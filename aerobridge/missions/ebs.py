@@ -29,7 +29,13 @@ from aerobridge.missions.ebs_phases import (
     WaitRequest,
 )
 from aerobridge.missions.outcomes import MissionResult, Outcome, PhaseResult, SafeState
-from aerobridge.missions.ports import MissionLink, PayloadPort, PoseSource, StatusTextSink
+from aerobridge.missions.ports import (
+    HandoffAbort,
+    MissionLink,
+    PayloadPort,
+    PoseSource,
+    StatusTextSink,
+)
 from aerobridge.missions.runner import Phase, Runner
 
 
@@ -115,6 +121,16 @@ class EbsMission:
             return WaitRequest(ctx)
         raise AssertionError(f"no successor for {phase.name}")
 
+    async def _release_queue(self, reason: str) -> None:
+        """After an aborted sortie, tell the receivers still waiting in the queue not to."""
+        ctx = self.ctx
+        while ctx.queue:
+            job = ctx.queue.popleft()
+            await ctx.send(
+                job.receiver_id, HandoffAbort(job.handoff_id, f"sortie aborted: {reason}")
+            )
+            ctx.log.info("request.released", receiver=job.receiver_id)
+
     async def _wait_origin(self) -> None:
         """Local NED is anchored at the vehicle's home; wait (on the clock) until it is known."""
         for _ in range(int(self.ctx.cfg.flight.ready_timeout_s / 0.1)):
@@ -137,9 +153,12 @@ class EbsMission:
             return MissionResult(False, SafeState.LANDED, "no home position")
         vision = ctx.spawn(ctx.vision_loop(), name="vision")
         try:
-            return await self.runner.run(
+            result = await self.runner.run(
                 WaitRequest(ctx), self._successor, lambda: SafeState.LANDED
             )
+            if not result.completed:
+                await self._release_queue(result.reason)
+            return result
         finally:
             vision.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):

@@ -88,6 +88,7 @@ def lock_gains(cfg: Any) -> LockGains:
         max_yaw_rate_deg_s=cfg.max_yaw_rate_deg_s,
         max_accel_m_s2=cfg.max_accel_m_s2,
         max_yaw_accel_deg_s2=cfg.max_yaw_accel_deg_s2,
+        kv_velocity=getattr(cfg, "kv_velocity", 0.0),
     )
 
 
@@ -177,6 +178,7 @@ class EbsContext:
         self._dr_t = -math.inf
         self._dr_v: Vec3 = np.zeros(3)
         self._offboard_seen = False
+        self._t_status_fused = -math.inf
 
     @staticmethod
     def mount_from(cfg: AppConfig) -> CameraMount:
@@ -291,8 +293,17 @@ class EbsContext:
                 if own is None:
                     continue
                 obs = observe_receiver(pose.R_cam_board, pose.t_cam_board_m, own, self.mount)
-                if self.filter.update_vision(obs):
+                accepted = self.filter.update_vision(obs)
+                if accepted:
                     self.vision_accepted += 1
+                # The measured relative vector, for checking against ground truth afterwards.
+                self.log.debug(
+                    "vision.observation",
+                    t_capture_s=round(pose.t_capture_s, 4),
+                    rel_ned_m=[round(float(x), 4) for x in obs.p_ned_m - own.p_ned_m],
+                    yaw_deg=round(obs.yaw_deg, 3),
+                    accepted=accepted,
+                )
         except VisionUnavailable as err:
             self.log.error("vision.unavailable", error=str(err))
 
@@ -341,7 +352,9 @@ class EbsContext:
             await self._dispatch(inbound)
         if self.job is not None:
             status = self.statuses.get(self.job.receiver_id)
-            if status is not None:
+            if status is not None and status.t_rx_s > self._t_status_fused:
+                # Each status once: fusing the same one every tick would overstate its weight.
+                self._t_status_fused = status.t_rx_s
                 v = status.value.velocity_ned_m_s
                 self.filter.update_receiver_velocity(np.array(v), status.t_rx_s)
             if now - self._t_heartbeat >= self.m.ebs.status_period_s:
@@ -450,8 +463,10 @@ class EbsContext:
         dt_s: float,
         vision_required: bool,
         locking: bool,
+        holding: bool = False,
     ) -> tuple[float, float, SafetyDecision]:
-        """One step toward a target; returns (distance m, yaw error deg, decision)."""
+        """One step toward a target; returns (distance m, yaw error deg, decision). ``holding``:
+        the final hold of the handoff pose (the lock law's lag compensation is on)."""
         own = self.history.latest()
         if own is None:
             return math.inf, 180.0, await self.command(VelocityBody(), vision_required)
@@ -473,6 +488,7 @@ class EbsContext:
             gains,
             self.last_cmd,
             dt_s,
+            own.v_ned_m_s if holding and locking else None,
         )
         decision = await self.command(cmd, vision_required)
         err = float(np.linalg.norm(np.asarray(p_target_ned_m) - own.p_ned_m))
@@ -482,16 +498,13 @@ class EbsContext:
     def staged_target(
         self, p_own: Vec3, p_rec: Vec3, final: Vec3, final_yaw_deg: float
     ) -> tuple[Vec3, float]:
-        """The next stage toward the handoff pose that keeps the receiver in the 45 deg camera's
-        view: in to the acquisition distance at the present height (from further out), then down
-        to the handoff height at that radius, then in to the handoff pose. Never above it: the
-        radius only shrinks to the handoff separation, outside the keep-out."""
+        """The next stage toward the handoff pose, vertical then horizontal: down (or up) to the
+        handoff height at the present radius, then in to the handoff pose. Never above the
+        receiver: the radius only shrinks to the handoff separation, outside the keep-out."""
         h = self.m.handoff
         r_now = math.hypot(*(p_own[0:2] - p_rec[0:2]))
         az = bearing_deg(p_rec, final)
         facing = bearing_deg(p_own, p_rec)
-        if r_now > h.acquire_distance_m + 0.15:
-            return point_at(p_rec, az, h.acquire_distance_m, float(p_own[2])), facing
         if abs(float(p_own[2]) - float(final[2])) > self.m.ebs.vertical_first_tolerance_m:
             r_hold = max(r_now, h.horizontal_separation_m)
             return point_at(p_rec, az, r_hold, float(final[2])), facing
@@ -508,7 +521,7 @@ class EbsContext:
         own = self.history.latest()
         if own is not None:
             target, yaw = self.staged_target(own.p_ned_m, est.p_ned_m, target, yaw)
-        err, yaw_err, decision = await self.track(target, yaw, dt_s, True, True)
+        err, yaw_err, decision = await self.track(target, yaw, dt_s, True, True, True)
         within = (
             err <= self.m.lock_tolerance_m
             and abs(yaw_err) <= self.m.lock_yaw_tolerance_deg
@@ -519,6 +532,16 @@ class EbsContext:
         if not within:
             self._lock_since = None
         held = 0.0 if self._lock_since is None else now - self._lock_since
+        if own is not None:
+            self.log.debug(
+                "lock.sample",
+                t_own_s=round(own.t_s, 4),
+                err_ned_m=[round(float(x), 4) for x in target - own.p_ned_m],
+                rel_ned_m=[round(float(x), 4) for x in est.p_ned_m - own.p_ned_m],
+                yaw_error_deg=round(yaw_err, 3),
+                within=within,
+                action=decision.action,
+            )
         return LockState(err, yaw_err, within, held), decision
 
     # --- abort --------------------------------------------------------------------------------

@@ -14,6 +14,7 @@ from aerobridge.control.approach import (
     bearing_deg,
     go_round_carrot,
     plan_approach,
+    point_at,
     search_route,
     side_error_deg,
 )
@@ -288,15 +289,34 @@ class Lock(_Offboard):
             return PhaseResult(Outcome.TIMEOUT, "marker lost before lock")
         off = side_error_deg(own.p_ned_m, est.p_ned_m, est.yaw_deg, job.side)
         threshold = ctx.m.ebs.go_round_threshold_deg
-        if abs(off) > threshold or (self.going_round and abs(off) > threshold / 3):
+        h = ctx.m.handoff
+        r_now = math.hypot(*(own.p_ned_m[0:2] - est.p_ned_m[0:2]))
+        handoff_down = float(est.p_ned_m[2]) - h.vertical_separation_m
+        search_down = handoff_down - h.search_extra_altitude_m
+        if r_now > max(h.acquire_distance_m, ctx.m.ebs.go_round_radius_m) + 0.15:
+            # Seen from afar (at the edge of the image): first straight in, at the search
+            # height, to where the 45 deg camera has the receiver well in view.
+            target = point_at(
+                est.p_ned_m,
+                bearing_deg(est.p_ned_m, own.p_ned_m),
+                h.acquire_distance_m,
+                search_down,
+            )
+            # A second-old estimate is good to centimetres (hovering receiver, dead-reckoned
+            # own position), so this leg does not stop for stale vision: it is what brings the
+            # receiver back into view. Lost for longer still aborts.
+            if est.vision_age_s > ctx.m.safety.lock_lost_abort_s:
+                return PhaseResult(Outcome.TIMEOUT, f"marker lost for {est.vision_age_s:.1f} s")
+            _, _, decision = await ctx.track(
+                target, bearing_deg(own.p_ned_m, est.p_ned_m), dt_s, False, True
+            )
+        elif abs(off) > threshold or (self.going_round and abs(off) > threshold / 3):
             if not self.going_round:
                 ctx.log.info("lock.go_round", off_side_deg=round(off, 1))
                 self.going_round = True
             # Round at the present height, kept between the handoff and search heights (the
             # receiver stays in view from the go-round radius anywhere in that band).
-            handoff_down = float(est.p_ned_m[2]) - ctx.m.handoff.vertical_separation_m
-            high = handoff_down - ctx.m.handoff.search_extra_altitude_m
-            down = min(handoff_down, max(high, float(own.p_ned_m[2])))
+            down = min(handoff_down, max(search_down, float(own.p_ned_m[2])))
             carrot, _ = go_round_carrot(
                 own.p_ned_m,
                 est.p_ned_m,

@@ -21,6 +21,10 @@ TRUTH_EVENT = "world.truth"
 # Phases during which the true lock error counts (names used by the missions' EBS pipeline).
 LOCK_PHASES = ("lock", "handoff", "transfer")
 TRANSFER_PHASES = ("handoff", "transfer")
+# The transfer as the paper times it: the EBS starts opening its slide ... its slide is closed
+# again (open, hand off, close). The two-phase commit before it is the handoff phase's too.
+TRANSFER_START_EVENT = "payload.slide.opening"
+TRANSFER_END_EVENT = "payload.slide.closed"
 # The missions' runner: ``mission.completed`` (safe_state) or ``mission.aborted`` (phase,
 # reason, safe_state); an abort's outcome is its named safe state.
 COMPLETED_EVENT = "mission.completed"
@@ -60,6 +64,7 @@ class Summary:
     outcome: str | None = None
     phases: list[PhaseSpan] = field(default_factory=list)
     transfer_s: float | None = None
+    handoff_phase_s: float | None = None
     lock_error_m: Stats = field(default_factory=Stats)
     lock_yaw_error_deg: Stats = field(default_factory=Stats)
     min_separation_m: float | None = None
@@ -128,12 +133,16 @@ def truth_samples(sources: Iterable[LogSource]) -> list[dict[str, Any]]:
 
 
 def mission_outcome(source: LogSource) -> str | None:
-    """One app's outcome: "delivered" on completion, the safe state on an abort, or an explicit
-    ``outcome`` field (``mission.outcome``); the last such event wins."""
+    """One app's outcome: "delivered" once its handoff phase succeeded (what happens on the way
+    home after that does not undo a delivered battery), else the safe state of an abort, else an
+    explicit ``outcome`` field (``mission.outcome``); the last such event wins."""
     found: str | None = None
     for e in source.events:
         name = str(e.get("event", ""))
-        if name == ABORTED_EVENT:
+        if name == "phase.exited" and e.get("phase") in TRANSFER_PHASES:
+            if e.get("result") == "success":
+                return "delivered"
+        elif name == ABORTED_EVENT:
             state = e.get("safe_state")
             found = str(state) if state else "aborted"
         elif name == COMPLETED_EVENT:
@@ -153,6 +162,20 @@ def outcome_of(sources: list[LogSource]) -> str | None:
     return ordered[0][1] if ordered else None
 
 
+def slide_open_to_closed_s(source: LogSource) -> float | None:
+    """Seconds from the slide's first opening to its next "closed" (None: not in this log)."""
+    t_open: float | None = None
+    for e in source.events:
+        name, t = e.get("event"), t_of(e)
+        if t is None:
+            continue
+        if name == TRANSFER_START_EVENT and t_open is None:
+            t_open = t
+        elif name == TRANSFER_END_EVENT and t_open is not None:
+            return t - t_open
+    return None
+
+
 def _stats(values: list[float]) -> Stats:
     if not values:
         return Stats()
@@ -170,7 +193,10 @@ def summarize(sources: list[LogSource]) -> Summary:
     summary.outcome = outcome_of(sources)
     transfer = [p for p in summary.phases if p.name in TRANSFER_PHASES and p.end_s is not None]
     if transfer:
-        summary.transfer_s = sum(p.end_s - p.start_s for p in transfer if p.end_s is not None)
+        summary.handoff_phase_s = sum(p.end_s - p.start_s for p in transfer if p.end_s is not None)
+    # Open -> closed when the log has the slide events, else (older or foreign logs) the phase.
+    slides = [t for src in sources if (t := slide_open_to_closed_s(src)) is not None]
+    summary.transfer_s = sum(slides) if slides else summary.handoff_phase_s
     truth = truth_samples(sources)
     if truth:
         seps = [v for e in truth if (v := number(e.get("separation_m"))) is not None]
@@ -206,6 +232,7 @@ def summary_json(summary: Summary, **extra: Any) -> dict[str, Any]:
             for p in summary.phases
         ],
         "transfer_s": summary.transfer_s,
+        "handoff_phase_s": summary.handoff_phase_s,
         "lock_error_m": summary.lock_error_m.as_dict(),
         "lock_yaw_error_deg": summary.lock_yaw_error_deg.as_dict(),
         "min_separation_m": summary.min_separation_m,

@@ -21,6 +21,7 @@ import asyncio
 import contextlib
 import json
 import os
+import shutil
 import signal
 import socket
 import sys
@@ -56,6 +57,7 @@ from aerobridge.sim.world_link_relay import LinkRelay
 _log = get_logger("sim.orchestrate")
 
 EBS_SYSID = 1
+EXIT_WAIT_S = 10.0
 RECEIVER_SYSID = 2
 
 
@@ -111,31 +113,9 @@ def default_app_commands(
 ) -> tuple[list[str], list[str]]:
     """The two apps, started with this interpreter (the same installation)."""
     py = [sys.executable, "-m", "aerobridge"]
-    ebs = [*py, "ebs", "run", "--config", str(ebs_config)]
-    if _accepts(["ebs", "run"], "--sorties"):
-        ebs += ["--sorties", "1"]  # one handoff, then the service ends
-    p = ctx.receiver_position
+    ebs = [*py, "ebs", "run", "--config", str(ebs_config), "--sorties", "1"]  # one, then end
     receiver = [*py, "receiver", "request", "--config", str(receiver_config)]
-    if _accepts(["receiver", "request"], "--position"):
-        receiver += ["--position", f"{p.lat_deg:.8f},{p.lon_deg:.8f},{p.alt_amsl_m:.2f}"]
-        receiver += ["--heading", f"{ctx.receiver_yaw_deg:.1f}"]
     return ebs, receiver
-
-
-def _accepts(command: list[str], option: str) -> bool:
-    """Whether an aerobridge command has ``option`` (the apps' CLIs evolve independently)."""
-    import typer.main
-
-    from aerobridge.cli import app
-
-    node: Any = typer.main.get_command(app)
-    for name in command:
-        # Groups carry their subcommands in ``commands`` (typer vendors click in 0.29).
-        children = getattr(node, "commands", None)
-        if not isinstance(children, dict) or name not in children:
-            return False
-        node = children[name]
-    return any(option in getattr(p, "opts", ()) for p in getattr(node, "params", []))
 
 
 # --- configs ----------------------------------------------------------------------------------
@@ -322,6 +302,14 @@ def _progress_line(
     )
 
 
+def _clear_previous_run(run_dir: Path) -> None:
+    """A reused ``--report DIR`` must not mix an earlier run's logs into this run's summary."""
+    for sub in ("ebs", "receiver"):
+        shutil.rmtree(run_dir / sub, ignore_errors=True)
+    for stale in ("world-truth.jsonl", "ebs.out", "receiver.out"):
+        (run_dir / stale).unlink(missing_ok=True)
+
+
 async def run_sim(opts: SimOptions) -> RunResult:
     """Run one simulated handoff end to end; never leaves a process or socket behind."""
     t_wall0 = time.monotonic()
@@ -329,6 +317,7 @@ async def run_sim(opts: SimOptions) -> RunResult:
     # Absolute: the apps run with the run directory as their working directory.
     run_dir = opts.run_dir.resolve()
     run_dir.mkdir(parents=True, exist_ok=True)
+    _clear_previous_run(run_dir)
     say = opts.progress or (lambda _line: None)
     stop_world = asyncio.Event()
     tasks: list[asyncio.Task[Any]] = []
@@ -501,7 +490,9 @@ async def run_sim(opts: SimOptions) -> RunResult:
                 if proc.returncode is not None:
                     finished.setdefault(name, now)
             if opts.launch_apps and "ebs" in finished and "receiver" in finished:
-                break
+                # Both missions have ended: give the processes a moment to exit by themselves.
+                if now - max(finished.values()) > EXIT_WAIT_S:
+                    break
             if finished and running and now - min(finished.values()) > opts.end_grace_s:
                 break
             if t_run > sc.timeout_s:

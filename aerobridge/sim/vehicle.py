@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
@@ -31,6 +32,7 @@ from aerobridge.sim.vehicle_sensors import Battery, BatteryParams, GpsError, Gps
 PX4_SITL_LISTEN_BASE = 14580
 PX4_SITL_TARGET_BASE = 14540
 _MAX_STEP_S = 0.05
+_HOME_PERIOD_S = 2.0
 DEFAULT_HOME = GeoPoint(47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 
 
@@ -113,6 +115,7 @@ class SimVehicle:
         self._home: GeoPoint | None = None
         self._ekf_origin_ned_m: Vec3 = site_ned.copy()
         self._home_dirty = False
+        self._home_sent_t = -math.inf
         self._t_s = 0.0
         self._t0_mono = time.monotonic()
         self._endpoint: MavlinkUdpEndpoint | None = None
@@ -204,8 +207,13 @@ class SimVehicle:
                         self.step(dt, wind_ned_m_s=dyn.wind_at(self._gust, self.params.wind))
             last_t = now
             assert self._server is not None
-            if self._home_dirty:
-                self._home_dirty = not self._server.send_home()
+            # PX4 streams HOME_POSITION at 0.5 Hz besides answering requests; without the stream
+            # a subscriber that starts after the one answer never hears home at all.
+            if self._home_dirty or now - self._home_sent_t >= _HOME_PERIOD_S:
+                sent = self._server.send_home()
+                self._home_dirty = self._home_dirty and not sent
+                if sent:
+                    self._home_sent_t = now
             self._server.tick()
             next_t += period
             delay = next_t - time.monotonic()

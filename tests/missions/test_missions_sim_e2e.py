@@ -2,31 +2,18 @@
 processes, native MAVSDK to the simulated PX4-like vehicles, the camera server's rendered frames
 through the real vision pipeline, the payload boards' serial protocol, the signed link.
 
-About a minute of wall time, so it runs when ``AEROBRIDGE_E2E=1`` (``-m slow`` selects it).
+About a minute of wall time; marked ``slow`` (``-m "not slow"`` leaves it out of a quick run).
 """
 
 from __future__ import annotations
 
-import os
-import sys
 from pathlib import Path
 
 import pytest
 
 from aerobridge.missions.outcomes import SafeState
 
-pytestmark = [
-    pytest.mark.slow,
-    pytest.mark.skipif(os.environ.get("AEROBRIDGE_E2E") != "1", reason="set AEROBRIDGE_E2E=1"),
-]
-
-
-def _commands(ebs_cfg: Path, rec_cfg: Path, _ctx: object) -> tuple[list[str], list[str]]:
-    py = [sys.executable, "-m"]
-    return (
-        [*py, "aerobridge", "ebs", "run", "--config", str(ebs_cfg), "--sorties", "1"],
-        [*py, "aerobridge.missions.receiver_main", "--config", str(rec_cfg)],
-    )
+pytestmark = pytest.mark.slow
 
 
 @pytest.mark.timeout(400)
@@ -40,7 +27,6 @@ async def test_full_handoff_in_the_simulator(tmp_path: Path) -> None:
             scenario=Scenario(),
             run_dir=tmp_path,
             free_ports=True,
-            app_commands=_commands,
             end_grace_s=60.0,
         )
     )

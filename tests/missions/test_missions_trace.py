@@ -383,8 +383,9 @@ async def test_two_receivers_served_in_one_sortie() -> None:
         *sortie("wait_request", "takeoff", *near, *near, "return"),
         ("completed", "landed"),
     ]
-    accepted = [e["receiver"] for e in logs if e["event"] == "request.accepted"]
-    done = [e["receiver"] for e in logs if e["event"] == "handoff.done"]
+    ebs_logs = [e for e in logs if e.get("component") == "ebs"]
+    accepted = [e["receiver"] for e in ebs_logs if e["event"] == "request.accepted"]
+    done = [e["receiver"] for e in ebs_logs if e["event"] == "handoff.done"]
     assert sorted(accepted) == [2, 3] and done == accepted  # served in the order accepted
     assert await world.ebs_payload.slots() == (False, False, True)
     assert world.rec2_payload is not None
