@@ -49,8 +49,9 @@ def _read_document(path: Path) -> dict[str, Any]:
     return data
 
 
-def _apply_env(data: dict[str, Any], environ: Mapping[str, str]) -> list[str]:
-    applied: list[str] = []
+def _apply_env(data: dict[str, Any], environ: Mapping[str, str]) -> dict[str, str]:
+    """Set each override in ``data``; returns dotted field path -> environment variable name."""
+    applied: dict[str, str] = {}
     for key, raw in sorted(environ.items()):
         if not key.upper().startswith(ENV_PREFIX):
             continue
@@ -68,15 +69,17 @@ def _apply_env(data: dict[str, Any], environ: Mapping[str, str]) -> list[str]:
             node[parts[-1]] = yaml.safe_load(raw) if raw != "" else ""
         except yaml.YAMLError:
             node[parts[-1]] = raw
-        applied.append(".".join(parts))
+        applied[".".join(parts)] = key
     return applied
 
 
-def _format_validation(source: str, err: ValidationError) -> str:
+def _format_validation(source: str, err: ValidationError, from_env: Mapping[str, str]) -> str:
     lines = [f"{source}: invalid config ({err.error_count()} error(s))"]
     for e in err.errors():
         field = ".".join(str(p) for p in e["loc"]) or "<root>"
-        lines.append(f"  {field}: {e['msg']} (got {e.get('input')!r})")
+        # A value the environment set is the operator's to fix there, not in the file.
+        origin = f" from environment variable {from_env[field]}" if field in from_env else ""
+        lines.append(f"  {field}: {e['msg']} (got {e.get('input')!r}{origin})")
     return "\n".join(lines)
 
 
@@ -89,12 +92,12 @@ def load_config(
     data: dict[str, Any] = _read_document(path) if path is not None else {}
     if overrides:
         _merge(data, dict(overrides))
-    _apply_env(data, os.environ if environ is None else environ)
+    from_env = _apply_env(data, os.environ if environ is None else environ)
     try:
         return AppConfig.model_validate(data)
     except ValidationError as err:
         source = str(path) if path is not None else "<defaults+environment>"
-        raise ConfigError(_format_validation(source, err)) from err
+        raise ConfigError(_format_validation(source, err, from_env)) from err
 
 
 def _merge(dst: dict[str, Any], src: Mapping[str, Any]) -> None:

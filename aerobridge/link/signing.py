@@ -82,7 +82,7 @@ class SigningState:
         """None if ``frame`` (a whole MAVLink 2 frame) is signed, authentic and fresh; else why not.
 
         Reasons: ``mavlink1``, ``unsigned``, ``truncated``, ``bad_signature``, ``replay``,
-        ``stale``. Only an accepted frame changes any state.
+        ``stale``, ``future`` (more than ``new_stream_window_s`` ahead of our clock). Only an accepted frame changes any state.
         """
         if not frame or frame[0] != MAGIC_V2:
             return "mavlink1"
@@ -96,6 +96,12 @@ class SigningState:
         link_id = frame[-13]
         timestamp = int.from_bytes(frame[-12:-6], "little")
         stream = (link_id, frame[5], frame[6])
+        now_ticks = unix_to_ticks(now_unix_s)
+        # Bounded ahead as well as behind: an accepted far-future timestamp would pin its stream
+        # (every later genuine frame a "replay") and, through the local timestamp, make every
+        # new peer with a correct clock look stale.
+        if timestamp > now_ticks + self.new_stream_window_ticks:
+            return "future"
         last = self._streams.get(stream)
         recent, order = self._recent.get(stream) or (set(), deque())
         if last is not None:
@@ -105,7 +111,8 @@ class SigningState:
                 or timestamp <= self._floor.get(stream, -1)
             ):
                 return "replay"
-        elif timestamp + self.new_stream_window_ticks < max(self._tx, unix_to_ticks(now_unix_s)):
+        elif timestamp + self.new_stream_window_ticks < now_ticks:
+            # Against our own clock, not the local timestamp that peers' frames advance.
             return "stale"
         newest = timestamp if last is None else max(last, timestamp)
         self._streams[stream] = newest

@@ -143,11 +143,17 @@ def lock_errors(sources: list[LogSource], summary: Summary) -> Built:
         return Built(title, None, "no lock error samples")
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
     ts = [_rel(r[0], summary) for r in rows]
-    ax1.plot(ts, [100.0 * (r[1] or 0.0) for r in rows])
+    # Log scales: the approach starts metres out, the lock itself is millimetres; a linear axis
+    # would hide the part that matters.
+    ax1.semilogy(ts, [max(100.0 * (r[1] or 0.0), 1e-2) for r in rows])
     ax1.set_ylabel("position error [cm]")
-    ax1.axhline(2.0, color="grey", ls="--", lw=0.8)
-    ax2.plot(ts, [r[2] if r[2] is not None else math.nan for r in rows])
+    ax1.axhline(2.0, color="grey", ls="--", lw=0.8, label="lock tolerance 2 cm")
+    ax1.axhline(0.9, color="tab:red", ls=":", lw=0.8, label="paper 0.9 cm")
+    ax1.legend(loc="upper right")
+    ax2.semilogy(ts, [max(r[2], 1e-3) if r[2] is not None else math.nan for r in rows])
     ax2.set_ylabel("yaw error [deg]")
+    ax2.axhline(1.7, color="tab:red", ls=":", lw=0.8, label="paper 1.7 deg")
+    ax2.legend(loc="upper right")
     ax2.set_xlabel("time [s]")
     fig.tight_layout()
     return Built(title, fig, note)

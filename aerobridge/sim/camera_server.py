@@ -217,7 +217,12 @@ class FrameMaker:
         if t[2] <= 0.05:
             return None
         p = self.geometry.calib.K @ t
-        return np.asarray(p[:2] / p[2], dtype=np.float64)
+        uv = np.asarray(p[:2] / p[2], dtype=np.float64)
+        calib = self.geometry.calib
+        # Off-frame, the board's image motion is not what smears the picture.
+        if not (0.0 <= uv[0] < calib.width and 0.0 <= uv[1] < calib.height):
+            return None
+        return uv
 
     def degradation(self, R: F64, t: F64, dt_s: float) -> Degradation:
         s = self.spec

@@ -269,7 +269,10 @@ class BoardRenderer:
             img = np.asarray(cv2.GaussianBlur(img, (0, 0), float(d.psf_sigma_px)), dtype=np.uint8)
         needs_float = d.gain != 1.0 or d.offset != 0.0 or d.glare_strength > 0 or d.noise_sigma > 0
         if d.blur_length_px > 0.5:
-            length = float(d.blur_length_px)
+            # A streak longer than a quarter of the frame is a useless frame anyway, and an
+            # unbounded one (a pose that swings past the camera) would ask for a k x k kernel of
+            # many GiB.
+            length = min(float(d.blur_length_px), max(img.shape[:2]) / 4.0)
             k = math.ceil(length) | 1
             kernel = np.zeros((k, k), np.float32)
             a = math.radians(d.blur_angle_deg)

@@ -6,6 +6,7 @@ import asyncio
 import json
 import socket
 import sys
+import time
 from pathlib import Path
 
 import yaml
@@ -92,7 +93,7 @@ async def test_monitor_prints_decoded_traffic_and_counts_rejects(tmp_path: Path)
         pass
     good = FrameEncoder(1, 191, 32900, SigningState(KEY))
     forged = FrameEncoder(1, 191, 32900, SigningState(bytes(32)))
-    now = 1.0e9 * 1.8
+    now = time.time()  # the monitor verifies against its own wall clock
     frames = [
         good.encode(encode_payload(1, SyncPrepare(request_id=9)), 2, now),
         forged.encode(encode_payload(2, Complete(request_id=9)), 2, now),

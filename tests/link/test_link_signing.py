@@ -203,3 +203,14 @@ def test_frames_older_than_the_window_are_replays() -> None:
     assert len(dec.feed_datagram(new, NOW + 2.0)) == 1
     assert dec.feed_datagram(old, NOW + 2.0) == []
     assert dec.rejects == {"replay": 1}
+
+
+def test_a_peer_with_a_fast_clock_cannot_lock_out_new_peers() -> None:
+    # One accepted frame signed 120 s ahead used to raise the local timestamp so that every new
+    # stream with a correct clock was rejected as stale.
+    dec = FrameDecoder(1, [1, 2, 3], PTYPE, SigningState(KEY))
+    assert dec.feed_datagram(_frame(_encoder(sysid=2), now=NOW + 120), NOW) == []
+    assert dec.rejects == {"future": 1}
+    assert len(dec.feed_datagram(_frame(_encoder(sysid=3)), NOW)) == 1
+    assert len(dec.feed_datagram(_frame(_encoder(sysid=2), now=NOW + 30), NOW)) == 1
+    assert len(dec.feed_datagram(_frame(_encoder(sysid=3), rid=2, now=NOW + 1), NOW)) == 1

@@ -105,3 +105,15 @@ def test_board_behind_the_camera_renders_background_only(
     det = cv2.aruco.ArucoDetector(board.dictionary())
     _c, ids, _r = det.detectMarkers(img)
     assert ids is None or len(ids) == 0
+
+
+def test_an_absurd_blur_length_is_bounded_by_the_frame(
+    board: Board, calib: CameraCalibration
+) -> None:
+    # A pose swinging past the camera once asked for a 96155 x 96155 blur kernel (34 GiB).
+    R, t = look_at_board(0.6)
+    r = BoardRenderer(board, calib)
+    huge = r.render(R, t, degrade=Degradation(blur_length_px=96155.0, blur_angle_deg=30.0))
+    capped = r.render(R, t, degrade=Degradation(blur_length_px=160.0, blur_angle_deg=30.0))
+    assert huge.shape == (480, 640)
+    assert np.array_equal(huge, capped)  # 640 / 4 = 160 px: the cap
