@@ -68,10 +68,11 @@ class SafetyConfig(Section):
 
 
 class LockGainsConfig(Section):
-    """Body-velocity lock law: v = v_receiver + kp * error + kv * (v_receiver - v_ebs), saturated
-    and rate limited (``aerobridge.control.lock``)."""
+    """Body-velocity lock law: v = v_receiver + kp * error + kv * (v_receiver - v_ebs) +
+    ki * integral(error), saturated and rate limited (``aerobridge.control.lock``); kv and ki
+    only while holding the handoff pose."""
 
-    kp_position_1_s: float = Field(3.0, gt=0)
+    kp_position_1_s: float = Field(8.0, gt=0)
     kp_yaw_1_s: float = Field(1.5, gt=0)
     max_horizontal_speed_m_s: float = Field(0.5, gt=0)
     max_vertical_speed_m_s: float = Field(0.3, gt=0)
@@ -79,11 +80,21 @@ class LockGainsConfig(Section):
     max_accel_m_s2: float = Field(1.5, gt=0, description="Setpoint rate limit")
     max_yaw_accel_deg_s2: float = Field(90.0, gt=0)
     kv_velocity: float = Field(
-        2.0,
+        3.0,
         ge=0,
         description="Holding the handoff pose: relative-velocity feedback that compensates the "
         "autopilot's velocity lag, so the EBS keeps up with a receiver whose GPS hold wanders "
         "by centimetres per second; 0: plain P plus feed-forward",
+    )
+    ki_position_1_s2: float = Field(
+        4.0,
+        ge=0,
+        description="Holding the handoff pose: integral of the position error (wind and gusts "
+        "otherwise leave the EBS a few cm downwind); 0: off",
+    )
+    max_integral_m_s: float = Field(0.3, gt=0, description="The integral term's speed cap")
+    integral_radius_m: float = Field(
+        0.1, gt=0, description="Integrate only this close to the handoff pose (no wind-up)"
     )
 
 
@@ -103,7 +114,13 @@ class ApproachGainsConfig(Section):
 class FilterConfig(Section):
     vision_position_std_m: float = Field(0.01, gt=0, description="Per-pose position noise")
     vision_yaw_std_deg: float = Field(1.0, gt=0)
-    receiver_accel_std_m_s2: float = Field(0.3, gt=0, description="Process noise: receiver drift")
+    receiver_accel_std_m_s2: float = Field(
+        1.0,
+        gt=0,
+        description="Process noise: receiver drift. Gusts push a hovering receiver by tenths of "
+        "m/s within a fraction of a second; a stiffer model (0.3) lets the velocity feed-forward "
+        "trail by that much",
+    )
     receiver_yaw_rate_std_deg_s: float = Field(3.0, gt=0)
     status_velocity_std_m_s: float = Field(
         0.03,
@@ -158,7 +175,9 @@ class TimeoutsConfig(Section):
     acquire_s: float = Field(600.0, gt=0, description="Close-in plus the whole search")
     lock_s: float = Field(90.0, gt=0)
     handoff_s: float = Field(60.0, gt=0)
-    prepare_s: float = Field(5.0, gt=0, description="Two-phase commit: wait for READY")
+    prepare_s: float = Field(
+        7.0, gt=0, description="Two-phase commit: wait for READY (> receiver.ready_wait_s)"
+    )
     received_s: float = Field(8.0, gt=0, description="After dispense: wait for IR confirmation")
     backoff_s: float = Field(30.0, gt=0)
     return_s: float = Field(900.0, gt=0)
@@ -196,9 +215,15 @@ class ReceiverMissionConfig(Section):
     status_period_s: float = Field(
         0.05, gt=0, description="Status stream period: its velocity feeds the EBS's lock law"
     )
-    steady_speed_m_s: float = Field(0.15, gt=0, description="Holding steadily: slower than this")
+    steady_speed_m_s: float = Field(
+        0.35,
+        gt=0,
+        description="Holding steadily: slower than this. In the paper's 4 m/s wind with 1 m/s "
+        "gusts a receiver in position hold is pushed to 0.2-0.3 m/s now and then (0.15 "
+        "refused READY in gusts); the EBS follows it, its lock gates the dispense",
+    )
     steady_s: float = Field(1.0, gt=0, description="... for this long")
-    ready_wait_s: float = Field(3.0, gt=0, description="Wait this long to become steady")
+    ready_wait_s: float = Field(5.0, gt=0, description="Wait this long to become steady")
     service_timeout_s: float = Field(900.0, gt=0, description="Accepted -> handoff done")
     after_handoff: Literal["hold", "return"] = Field("hold", description="Then hold or RTL")
 

@@ -5,9 +5,10 @@ saturated as a vector (so the direction is kept), vertical separately. The ``kv`
 compensation: the autopilot tracks a velocity setpoint with a first-order lag (~0.4 s), so a
 receiver that changes its drift leaves the EBS behind by centimetres; feeding back the relative
 velocity makes the EBS's velocity response about (1 + kv) times quicker without raising kp (which
-would amplify vision noise). It is used only while holding the handoff pose (``v_ebs`` given); yaw rate = kp_yaw * yaw error, saturated. The change per
-step is limited (acceleration and yaw acceleration) so a jump in the estimate never becomes a jerk.
-The NED velocity is turned into body forward/right with the EBS's current yaw, as the paper drives
+would amplify vision noise). It is used only while holding the handoff pose (``v_ebs`` given),
+as is an integral term (``LockIntegrator``) that removes the steady offset wind leaves.
+Yaw rate = kp_yaw * yaw error, saturated. The change per step is limited (acceleration and yaw
+acceleration) so a jump in the estimate never becomes a jerk. The NED velocity is turned into body forward/right with the EBS's current yaw, as the paper drives
 with vel_x / vel_y / yaw_rate.
 """
 
@@ -32,6 +33,28 @@ class LockGains:
     max_accel_m_s2: float = 1.5
     max_yaw_accel_deg_s2: float = 90.0
     kv_velocity: float = 0.0  # relative-velocity feedback (lag compensation), dimensionless
+    ki_position_1_s2: float = 0.0  # integral of the position error (wind, gust, biases)
+    max_integral_m_s: float = 0.3  # the integral term's speed, at most
+    integral_radius_m: float = 0.1  # integrate only this close to the target (no wind-up)
+
+
+class LockIntegrator:
+    """The lock law's integral term: a velocity trim learnt from the position error while
+    holding near the target. In wind the autopilot's own velocity integrator is slow and the
+    P + lag-compensation law alone sits a few centimetres downwind; this takes that out."""
+
+    def __init__(self) -> None:
+        self.trim_ned_m_s: Vec3 = np.zeros(3)
+
+    def reset(self) -> None:
+        self.trim_ned_m_s = np.zeros(3)
+
+    def update(self, err_ned_m: Vec3, dt_s: float, gains: LockGains) -> Vec3:
+        err = np.asarray(err_ned_m, dtype=np.float64)
+        if gains.ki_position_1_s2 > 0 and float(np.linalg.norm(err)) <= gains.integral_radius_m:
+            trim = self.trim_ned_m_s + gains.ki_position_1_s2 * err * dt_s
+            self.trim_ned_m_s = np.clip(trim, -gains.max_integral_m_s, gains.max_integral_m_s)
+        return self.trim_ned_m_s
 
 
 def ned_to_body(v_ned_m_s: Vec3, yaw_deg: float) -> tuple[float, float, float]:
@@ -106,14 +129,18 @@ def lock_command(
     prev: VelocityBody | None,
     dt_s: float,
     v_ebs_ned_m_s: Vec3 | None = None,
+    v_trim_ned_m_s: Vec3 | None = None,
 ) -> VelocityBody:
     """One step of the law. ``prev`` is the last command sent (None on the first step);
-    ``v_ebs_ned_m_s`` (the EBS's own velocity) enables the ``kv`` lag compensation."""
+    ``v_ebs_ned_m_s`` (the EBS's own velocity) enables the ``kv`` lag compensation;
+    ``v_trim_ned_m_s`` is added as is (``LockIntegrator``)."""
     err = np.asarray(p_target_ned_m, dtype=np.float64) - np.asarray(p_ebs_ned_m, dtype=np.float64)
     v_ff = np.asarray(v_feedforward_ned_m_s, dtype=np.float64)
     v = v_ff + gains.kp_position_1_s * err
     if v_ebs_ned_m_s is not None and gains.kv_velocity > 0:
         v = v + gains.kv_velocity * (v_ff - np.asarray(v_ebs_ned_m_s, dtype=np.float64))
+    if v_trim_ned_m_s is not None:
+        v = v + np.asarray(v_trim_ned_m_s, dtype=np.float64)
     v = saturate_ned(v, gains.max_horizontal_speed_m_s, gains.max_vertical_speed_m_s)
     fwd, right, down = ned_to_body(v, yaw_ebs_deg)
     yaw_rate = _clamp(

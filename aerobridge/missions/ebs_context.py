@@ -29,7 +29,7 @@ from aerobridge.control.estimator import (
     ReceiverEstimate,
     RelativeStateFilter,
 )
-from aerobridge.control.lock import LockGains, lock_command
+from aerobridge.control.lock import LockGains, LockIntegrator, lock_command
 from aerobridge.control.relative import CameraMount, OwnPose, observe_receiver
 from aerobridge.control.safety import SafetyDecision, SafetyLimits, SafetyMonitor
 from aerobridge.flight.api import Vehicle
@@ -56,7 +56,9 @@ from aerobridge.missions.ports import (
 from aerobridge.missions.runner import Phase
 from aerobridge.missions.verification import EbsCapacity, verify_request
 
-FEEDFORWARD_MAX_STD_M_S = 0.1  # receiver velocity feed-forward only when this well known
+# Receiver velocity feed-forward only when this well known: an initialising track starts at
+# 0.5 m/s; a tracked one (filter.receiver_accel_std_m_s2 1.0, status at 20 Hz) is near 0.08.
+FEEDFORWARD_MAX_STD_M_S = 0.2
 FEEDFORWARD_MAX_M_S = 0.5  # a hovering receiver drifts slower than this
 OFFBOARD_ENGAGE_S = 2.0  # PX4 reports the new mode with its next heartbeat (1 Hz minimum)
 
@@ -89,6 +91,9 @@ def lock_gains(cfg: Any) -> LockGains:
         max_accel_m_s2=cfg.max_accel_m_s2,
         max_yaw_accel_deg_s2=cfg.max_yaw_accel_deg_s2,
         kv_velocity=getattr(cfg, "kv_velocity", 0.0),
+        ki_position_1_s2=getattr(cfg, "ki_position_1_s2", 0.0),
+        max_integral_m_s=getattr(cfg, "max_integral_m_s", 0.3),
+        integral_radius_m=getattr(cfg, "integral_radius_m", 0.1),
     )
 
 
@@ -179,6 +184,7 @@ class EbsContext:
         self._dr_v: Vec3 = np.zeros(3)
         self._offboard_seen = False
         self._t_status_fused = -math.inf
+        self.integrator = LockIntegrator()
 
     @staticmethod
     def mount_from(cfg: AppConfig) -> CameraMount:
@@ -298,7 +304,7 @@ class EbsContext:
                     self.vision_accepted += 1
                 # The measured relative vector, for checking against ground truth afterwards.
                 self.log.debug(
-                    "vision.observation",
+                    "locktrace.observation",
                     t_capture_s=round(pose.t_capture_s, 4),
                     rel_ned_m=[round(float(x), 4) for x in obs.p_ned_m - own.p_ned_m],
                     yaw_deg=round(obs.yaw_deg, 3),
@@ -321,6 +327,7 @@ class EbsContext:
         by centimetres per second (PX4's EKF following the GPS error); dead reckoning does not,
         and as measurement and control use the same frame, its slow drift cancels out."""
         self.filter.reset()
+        self.integrator.reset()
         self.vision_accepted = 0
         self._dr_p = None
         self.vision_active = True
@@ -470,6 +477,10 @@ class EbsContext:
         own = self.history.latest()
         if own is None:
             return math.inf, 180.0, await self.command(VelocityBody(), vision_required)
+        if holding:
+            # The estimate is predicted to now; so is our own position (telemetry is up to a
+            # stream period old), or the two differ by our speed times that age.
+            own = self.history.at(self.clock.now()) or own
         est = self.estimate()
         v_ff = np.zeros(3)
         if locking and est is not None and est.velocity_std_m_s < FEEDFORWARD_MAX_STD_M_S:
@@ -479,6 +490,11 @@ class EbsContext:
             if speed > FEEDFORWARD_MAX_M_S:
                 v_ff = v_ff * (FEEDFORWARD_MAX_M_S / speed)
         gains = self.lock_gains if locking else self.approach_gains
+        if holding and locking:
+            trim = self.integrator.update(np.asarray(p_target_ned_m) - own.p_ned_m, dt_s, gains)
+        else:
+            self.integrator.reset()
+            trim = None
         cmd = lock_command(
             p_target_ned_m,
             yaw_target_deg,
@@ -489,6 +505,7 @@ class EbsContext:
             self.last_cmd,
             dt_s,
             own.v_ned_m_s if holding and locking else None,
+            trim,
         )
         decision = await self.command(cmd, vision_required)
         err = float(np.linalg.norm(np.asarray(p_target_ned_m) - own.p_ned_m))
@@ -532,12 +549,16 @@ class EbsContext:
         if not within:
             self._lock_since = None
         held = 0.0 if self._lock_since is None else now - self._lock_since
+        own = self.history.at(self.clock.now()) or own
         if own is not None:
+            # Every tick (the flight log keeps debug): what the EBS believes, to hold against
+            # the simulator's ground truth (the report's lock figures).
             self.log.debug(
-                "lock.sample",
+                "locktrace.sample",
                 t_own_s=round(own.t_s, 4),
                 err_ned_m=[round(float(x), 4) for x in target - own.p_ned_m],
                 rel_ned_m=[round(float(x), 4) for x in est.p_ned_m - own.p_ned_m],
+                v_receiver_ned_m_s=[round(float(x), 4) for x in est.v_ned_m_s],
                 yaw_error_deg=round(yaw_err, 3),
                 within=within,
                 action=decision.action,

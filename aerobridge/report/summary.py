@@ -194,9 +194,11 @@ def summarize(sources: list[LogSource]) -> Summary:
     transfer = [p for p in summary.phases if p.name in TRANSFER_PHASES and p.end_s is not None]
     if transfer:
         summary.handoff_phase_s = sum(p.end_s - p.start_s for p in transfer if p.end_s is not None)
-    # Open -> closed when the log has the slide events, else (older or foreign logs) the phase.
-    slides = [t for src in sources if (t := slide_open_to_closed_s(src)) is not None]
-    summary.transfer_s = sum(slides) if slides else summary.handoff_phase_s
+    # Open -> closed when a log has the slide events (the EBS's first: it opens first and closes
+    # last), else (older or foreign logs) the handoff phase.
+    ordered = sorted(sources, key=lambda src: (not src.name.startswith("ebs"), src.name))
+    slides = [t for src in ordered if (t := slide_open_to_closed_s(src)) is not None]
+    summary.transfer_s = slides[0] if slides else summary.handoff_phase_s
     truth = truth_samples(sources)
     if truth:
         seps = [v for e in truth if (v := number(e.get("separation_m"))) is not None]

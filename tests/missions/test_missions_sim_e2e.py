@@ -33,6 +33,10 @@ async def test_full_handoff_in_the_simulator(tmp_path: Path) -> None:
     s = result.summary
     assert s["outcome"] == "delivered", s
     assert s["keepout_violations"] == 0
+    # The true lock error while handing off (ground truth) is inside the paper's 2 cm on
+    # average; the plain P law of before trailed the GPS-wandering receiver by ~3 cm.
+    assert s["lock_error_m"]["mean"] is not None and s["lock_error_m"]["mean"] < 0.02, s
+    assert s["transfer_s"] is not None and s["transfer_s"] < s["handoff_phase_s"], s
     assert s["batteries"] == {
         "ebs_magazine_before": 3,
         "ebs_magazine_after": 2,
