@@ -76,7 +76,8 @@ class SafetyConfig(Section):
         0.3,
         ge=0.001,
         le=10,
-        description="No accepted vision pose for this long -> zero velocity, hold",
+        description="No accepted vision pose for this long -> the law's command is dropped: near "
+        "the receiver a slow retreat out and up (the measured drift cancelled), else zero",
     )
     lock_lost_abort_s: float = Field(
         2.0,
@@ -94,6 +95,27 @@ class SafetyConfig(Section):
         description="Offboard setpoints never take the EBS lower than this above home (a "
         "receiver estimate that is metres off, or a GPS height error, must not fly it into the "
         "ground)",
+    )
+    guard_radius_m: float = Field(
+        1.0,
+        gt=0,
+        le=20,
+        description="Within this horizontal distance of the receiver the EBS keeps "
+        "min_above_receiver_m above it",
+    )
+    min_above_receiver_m: float = Field(
+        0.3,
+        gt=0,
+        le=5,
+        description="Near the receiver, never lower than this above it (counting the measured "
+        "drift); must be less than handoff.vertical_separation_m",
+    )
+    stale_retreat_m_s: float = Field(
+        0.15,
+        gt=0,
+        le=2,
+        description="Vision stale near the receiver: move out at this (and up at 0.1 m/s), the "
+        "measured drift cancelled, instead of a zero setpoint",
     )
 
 
@@ -503,6 +525,11 @@ class MissionConfig(Section):
             raise ValueError(
                 "safety.keepout_radius_m + keepout_margin_m must be less than "
                 "handoff.horizontal_separation_m, or the handoff pose is inside the keep-out"
+            )
+        if self.safety.min_above_receiver_m >= self.handoff.vertical_separation_m:
+            raise ValueError(
+                "safety.min_above_receiver_m must be less than handoff.vertical_separation_m, "
+                "or the handoff pose is below the height guard"
             )
         if self.ebs.go_round_radius_m <= reach:
             raise ValueError("ebs.go_round_radius_m must be outside the keep-out")

@@ -5,15 +5,26 @@ Rules, in order:
    estimated position, the vision age, the column's radius) or a non-finite result gives zero
    velocity and hold, with an abort reason (a NaN estimate compares false against every limit,
    so without this rule it would pass any command unchanged).
-1. Vision required and older than ``vision_stale_s``: zero velocity (hold where we are). Older than
-   ``lock_lost_abort_s``: the decision carries an abort reason; the phase must abort.
+1. Vision required and older than ``vision_stale_s``: the law's command is dropped. Near the
+   receiver (within ``near_radius_m`` of its last estimate) the EBS retreats: out and up, slowly,
+   less the drift last measured (on PX4 a zero setpoint is not standing still: SIH's EKF carries
+   the vehicle at its velocity bias, measured 0.3-0.45 m/s vertically, ``docs/safety.md``);
+   farther out, zero velocity. Older than ``lock_lost_abort_s``: the decision carries an abort
+   reason; the phase must abort. The rules below still apply to the retreat.
 2. Near the receiver (horizontal distance < ``near_radius_m``): speed caps.
 3. Keep-out: the column over the receiver. A setpoint whose straight-line motion over the look-ahead
    would bring the EBS inside has its inward radial component removed (sliding along the boundary
    stays allowed). Already inside (a disturbance pushed us in): only outward horizontal motion and
-   no descent are allowed.
-4. Altitude floor (``floor_down_m``, local NED down, home at 0): no descent that would cross it
+   no descent (counting the drift) are allowed.
+4. Height over the receiver: within ``guard_radius_m`` of it the EBS stays at least
+   ``min_above_m`` above it: no descent (counting the drift) that would cross that height within
+   the look-ahead; below it, a climb of ``guard_climb_m_s`` beyond the drift. The keep-out alone
+   allowed a descent beside the receiver to its own height (a 0.19 m separation on PX4).
+5. Altitude floor (``floor_down_m``, local NED down, home at 0): no descent that would cross it
    within the look-ahead; below it, a climb.
+
+The drift (``v_drift_ned_m_s``) is clipped to ``max_drift_m_s`` before it is compensated: a
+larger one is a bad estimate, not a vehicle.
 
 All in local NED (``VelocityCommand``); the law and this envelope are one step (``control_step``).
 """
@@ -35,7 +46,7 @@ from aerobridge.control.lock import (
 )
 from aerobridge.geometry import Vec3
 
-Action = Literal["pass", "limited", "keepout", "hold", "escape", "floor"]
+Action = Literal["pass", "limited", "keepout", "hold", "escape", "floor", "retreat", "vertical"]
 FLOOR_CLIMB_M_S = 0.3  # below the floor: climb back at this
 
 
@@ -49,6 +60,12 @@ class SafetyLimits:
     vision_stale_s: float = 0.3
     lock_lost_abort_s: float = 2.0
     floor_down_m: float | None = -2.0  # 2 m above home; None: no floor
+    guard_radius_m: float = 1.0
+    min_above_m: float = 0.3  # the handoff pose is 0.5 m above
+    guard_climb_m_s: float = 0.3
+    retreat_m_s: float = 0.15  # out, vision stale near the receiver
+    retreat_climb_m_s: float = 0.1
+    max_drift_m_s: float = 0.6
 
 
 @dataclass(frozen=True)
@@ -143,35 +160,53 @@ class SafetyMonitor:
         v_drift_ned_m_s: Vec3 | None,
     ) -> SafetyDecision:
         lim = self.limits
-        radius = lim.keepout_radius_m if keepout_radius_m is None else keepout_radius_m
-        near_speed = lim.near_speed_m_s if near_speed_m_s is None else near_speed_m_s
+        drift = np.zeros(3) if v_drift_ned_m_s is None else np.asarray(v_drift_ned_m_s)
+        drift_norm = float(np.linalg.norm(drift))
+        if drift_norm > lim.max_drift_m_s:
+            drift = drift * (lim.max_drift_m_s / drift_norm)
+        p_ebs = np.asarray(p_ebs_ned_m, dtype=np.float64)
+        p_rec = None if p_receiver_ned_m is None else np.asarray(p_receiver_ned_m, np.float64)
+        r = math.inf if p_rec is None else float(np.hypot(*(p_ebs[:2] - p_rec[:2])))
+        out = np.array([1.0, 0.0])
+        if p_rec is not None and r > 1e-6:
+            out = (p_ebs[:2] - p_rec[:2]) / r
+        v = cmd.v_ned_m_s
+        action: Action = "pass"
+        abort_reason: str | None = None
+        stale = False
         if vision_required:
             age_s = math.inf if vision_age_s is None else vision_age_s
             if age_s > lim.lock_lost_abort_s:
-                return SafetyDecision(VelocityCommand(), "hold", f"marker lost for {age_s:.1f} s")
+                abort_reason = f"marker lost for {age_s:.1f} s"
             if age_s > lim.vision_stale_s:
-                return SafetyDecision(VelocityCommand(), "hold")
-        v = cmd.v_ned_m_s
-        action: Action = "pass"
-        p_ebs = np.asarray(p_ebs_ned_m, dtype=np.float64)
-        if p_receiver_ned_m is not None:
-            keepout = KeepOut(np.asarray(p_receiver_ned_m, dtype=np.float64), radius)
-            r = keepout.horizontal_distance(p_ebs)
-            if r < lim.near_radius_m:
+                if r >= lim.near_radius_m:
+                    return SafetyDecision(VelocityCommand(), "hold", abort_reason)
+                # What we really do is the command plus the drift: cancel the drift.
+                v = np.array(
+                    [
+                        out[0] * lim.retreat_m_s - drift[0],
+                        out[1] * lim.retreat_m_s - drift[1],
+                        -lim.retreat_climb_m_s - drift[2],
+                    ]
+                )
+                action, stale = "retreat", True
+        if p_rec is not None:
+            radius = lim.keepout_radius_m if keepout_radius_m is None else keepout_radius_m
+            near_speed = lim.near_speed_m_s if near_speed_m_s is None else near_speed_m_s
+            keepout = KeepOut(p_rec, radius)
+            if r < lim.near_radius_m and not stale:
                 capped = saturate_ned(v, near_speed, lim.near_vertical_speed_m_s)
                 if not np.allclose(capped, v):
                     action = "limited"
                 v = capped
-            rel = p_ebs[:2] - np.asarray(p_receiver_ned_m[:2], dtype=np.float64)
-            out = rel / r if r > 1e-6 else np.array([1.0, 0.0])
             # What moves us beyond our setpoints (on PX4 the EKF's velocity bias moves the
             # vehicle at 0.2-0.3 m/s under a zero setpoint): counted in what we really do.
-            drift = np.zeros(3) if v_drift_ned_m_s is None else np.asarray(v_drift_ned_m_s)
             drift_out = float(drift[0:2] @ out)
             if r < radius:
                 v_out = max(0.0, float(v[0:2] @ out))
                 speed_out = max(v_out, 0.2 - min(0.0, drift_out))
-                v = np.array([out[0] * speed_out, out[1] * speed_out, min(0.0, float(v[2]))])
+                down = min(0.0, float(v[2])) - max(0.0, float(drift[2]))
+                v = np.array([out[0] * speed_out, out[1] * speed_out, down])
                 action = "escape"
             else:
                 ahead = p_ebs + (v + drift) * lim.keepout_lookahead_s
@@ -182,6 +217,16 @@ class SafetyMonitor:
                     if inward < 0:
                         v[0:2] = v[0:2] - inward * out
                     action = "keepout"
+            if r < max(lim.guard_radius_m, radius):
+                above_m = float(p_rec[2] - p_ebs[2])
+                sink = max(0.0, float(drift[2]))  # a drift up is not counted on
+                if above_m < lim.min_above_m:
+                    v[2] = min(float(v[2]), -lim.guard_climb_m_s - sink)
+                    action = "vertical"
+                elif above_m - (float(v[2]) + sink) * lim.keepout_lookahead_s < lim.min_above_m:
+                    room = (above_m - lim.min_above_m) / lim.keepout_lookahead_s - sink
+                    v[2] = min(float(v[2]), room)
+                    action = "vertical"
         if lim.floor_down_m is not None:
             floor = lim.floor_down_m
             if p_ebs[2] > floor:
@@ -190,7 +235,9 @@ class SafetyMonitor:
             elif p_ebs[2] + max(0.0, float(v[2])) * lim.keepout_lookahead_s > floor:
                 v[2] = min(float(v[2]), (floor - p_ebs[2]) / lim.keepout_lookahead_s)
                 action = "floor"
-        return SafetyDecision(VelocityCommand.of(v, cmd.yaw_rate_deg_s), action)
+        # Stale vision: the yaw rate too is the law's, on a pose we no longer see.
+        yaw_rate = 0.0 if stale else cmd.yaw_rate_deg_s
+        return SafetyDecision(VelocityCommand.of(v, yaw_rate), action, abort_reason)
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,7 @@ from aerobridge.control.approach import (
     handoff_target,
     point_at,
 )
+from aerobridge.control.drift import DriftHold
 from aerobridge.control.estimator import ReceiverEstimate
 from aerobridge.control.lock import (
     AccelFeedforward,
@@ -115,6 +116,9 @@ def safety_limits(cfg: AppConfig) -> SafetyLimits:
         s.vision_stale_s,
         s.lock_lost_abort_s,
         -s.altitude_floor_m,
+        guard_radius_m=s.guard_radius_m,
+        min_above_m=s.min_above_receiver_m,
+        retreat_m_s=s.stale_retreat_m_s,
     )
 
 
@@ -153,12 +157,14 @@ class SetpointPath:
         self._trim_side: Any = None
         self.last: VelocityCommand | None = None
         self._lock_since: float | None = None
+        self.drift_hold = DriftHold(max_age_s=cfg.mission.safety.lock_lost_abort_s + 0.5)
 
     def reset(self) -> None:
         """A new offboard session: no previous command to rate-limit from, no integral."""
         self.last = VelocityCommand()
         self._reset_hold_terms()
         self._lock_since = None
+        self.drift_hold.reset()
 
     def _reset_hold_terms(self) -> None:
         self.integrator.reset()
@@ -188,17 +194,19 @@ class SetpointPath:
         """What moves us relative to the receiver beyond our last setpoint, for the envelope:
         our velocity estimate minus the track's receiver velocity (both in the dead-reckoned
         frame, so the EKF's velocity bias cancels: vision's relative velocity) minus the last
-        setpoint. None without a fresh, settled track, or when the column is not the receiver's
-        (the search's)."""
-        if (
-            keepout is not None
-            or est is None
-            or est.vision_age_s > self.m.safety.vision_stale_s
-            or est.velocity_std_m_s >= FEEDFORWARD_MAX_STD_M_S
-        ):
+        setpoint. On a stale track, the drift last measured (``DriftHold``); None without one,
+        before the track has settled, or when the column is not the receiver's (the search's)."""
+        if keepout is not None or est is None:
+            return None
+        now = self.clock.now()
+        if est.vision_age_s > self.m.safety.vision_stale_s:
+            return self.drift_hold.held(now)
+        if est.velocity_std_m_s >= FEEDFORWARD_MAX_STD_M_S:
             return None
         last = self.last.v_ned_m_s if self.last is not None else np.zeros(3)
-        return np.asarray(v_own_ned_m_s, dtype=np.float64) - est.v_ned_m_s - last
+        drift = np.asarray(v_own_ned_m_s, dtype=np.float64) - est.v_ned_m_s - last
+        self.drift_hold.update(drift, now)
+        return drift
 
     async def _send(self, decision: SafetyDecision, yaw_deg: float) -> SafetyDecision:
         c = decision.command
@@ -207,7 +215,7 @@ class SetpointPath:
         )
         await self.vehicle.set_velocity_body(body)
         self.last = c
-        if decision.action in ("escape", "keepout", "floor"):
+        if decision.action in ("escape", "keepout", "floor", "retreat", "vertical"):
             self.log.debug("safety.envelope", action=decision.action)
         return decision
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -19,7 +20,7 @@ from aerobridge.control.relative import (
     board_in_camera,
     observe_receiver,
 )
-from aerobridge.control.safety import SafetyLimits, SafetyMonitor
+from aerobridge.control.safety import SafetyDecision, SafetyLimits, SafetyMonitor
 from aerobridge.geometry import handoff_pose, wrap_deg
 
 MOUNT = CameraMount(45.0, 0.0, np.array([0.12, 0.0, 0.05]))
@@ -236,20 +237,111 @@ def test_inside_the_keepout_only_escape_is_allowed() -> None:
     assert d.action == "escape" and v[0] > 0 and abs(v[1]) < 1e-9 and v[2] <= 0
 
 
-def test_stale_vision_holds_then_aborts() -> None:
+def test_stale_vision_retreats_then_aborts() -> None:
     rec = np.array([0.0, 0.0, -8.0])
     p = np.array([-0.5, 0.0, -8.5])
     cmd = VelocityCommand(0.2, 0.1, 0.0, 3.0)
     fresh = MON.filter(cmd, p, rec, 0.05, True)
     assert fresh.command == cmd and fresh.abort_reason is None
+    # Near the receiver: out (south, away from it) and up, no yaw rate; the law's command is gone.
     stale = MON.filter(cmd, p, rec, LIMITS.vision_stale_s + 0.01, True)
-    assert (
-        stale.command == VelocityCommand() and stale.action == "hold" and stale.abort_reason is None
+    assert stale.action == "retreat" and stale.abort_reason is None
+    assert stale.command == VelocityCommand(
+        -LIMITS.retreat_m_s, 0.0, -LIMITS.retreat_climb_m_s, 0.0
     )
+    # The drift last measured is cancelled: what the vehicle really does is the retreat.
+    drift = np.array([0.1, -0.05, 0.4])
+    held = MON.filter(cmd, p, rec, LIMITS.vision_stale_s + 0.01, True, v_drift_ned_m_s=drift)
+    assert held.action == "retreat"
+    assert held.command.v_ned_m_s + drift == pytest.approx(stale.command.v_ned_m_s)
     lost = MON.filter(cmd, p, rec, LIMITS.lock_lost_abort_s + 0.01, True)
-    assert lost.command == VelocityCommand() and lost.abort_reason is not None
+    assert lost.command == stale.command and lost.abort_reason is not None
+    # Far from the receiver: zero velocity.
+    far = np.array([-5.0, 0.0, -9.0])
+    assert MON.filter(cmd, far, rec, LIMITS.vision_stale_s + 0.01, True) == SafetyDecision(
+        VelocityCommand(), "hold"
+    )
     # Vision not required (GPS approach): the age does not matter.
     assert MON.filter(cmd, p, rec, None, False).command == cmd
+
+
+@settings(max_examples=500, deadline=None)
+@given(
+    st.floats(0.0, 360.0),
+    st.floats(LIMITS.keepout_radius_m, LIMITS.guard_radius_m - 0.01),
+    st.floats(0.0, 1.2),
+    st.floats(-1, 1),
+    st.floats(-0.3, 0.6),
+    st.booleans(),
+)
+def test_near_the_receiver_no_setpoint_sinks_below_the_height_guard(
+    az: float, r: float, above: float, down: float, sink: float, stale: bool
+) -> None:
+    """Counting the measured drift (a sink of up to 0.6 m/s: PX4 SIH's EKF bias reached 0.45),
+    the look-ahead ends no lower than the guard height (or than where we are, if below it); below
+    it, a climb; and a drift upward is never counted on."""
+    rec = np.array([2.0, 1.0, -8.0])
+    off = np.array([r * math.cos(math.radians(az)), r * math.sin(math.radians(az)), -above])
+    p = rec + off
+    drift = np.array([0.0, 0.0, sink])
+    age = LIMITS.vision_stale_s + 0.1 if stale else 0.0
+    d = MON.filter(VelocityCommand(0.0, 0.0, down, 0.0), p, rec, age, True, v_drift_ned_m_s=drift)
+    true_down = d.command.down_m_s + max(0.0, sink)
+    end_above = above - true_down * LIMITS.keepout_lookahead_s
+    if above < LIMITS.min_above_m:
+        assert d.action == "vertical" and true_down <= -LIMITS.guard_climb_m_s + 1e-9
+    else:
+        assert end_above >= LIMITS.min_above_m - 1e-9
+
+
+def _fly_beside(
+    monitor: SafetyMonitor, stale_after_s: float | None, hold_drift: bool = True
+) -> tuple[float, float]:
+    """The PX4 SITL run of 2026-12-15 (CI, seed 1), replayed: beside the receiver, 0.5 m out and
+    0.45 m above; the law asks to climb (capped at 0.3 m/s) but the vehicle's velocity estimate
+    carries a 0.4 m/s bias down (PX4 believed it climbed; it sank), 0.5 s lag. Vision measures
+    the drift while fresh; after ``stale_after_s`` it is gone. Returns the lowest height above
+    the receiver and the least 3-D separation."""
+    rec = np.array([0.0, 0.0, -8.0])
+    p = np.array([0.5, 0.0, -8.45])
+    v, last = np.zeros(3), np.zeros(3)
+    bias = np.array([0.0, 0.0, 0.4])
+    dt, lag_s = 0.05, 0.5
+    low, sep = math.inf, math.inf
+    held: np.ndarray | None = None
+    for k in range(80):
+        t = k * dt
+        fresh = stale_after_s is None or t < stale_after_s
+        held = v - last if fresh else (held if hold_drift else None)
+        d = monitor.filter(
+            VelocityCommand(0.0, 0.0, -0.3, 0.0),
+            p,
+            rec,
+            0.0 if fresh else t - stale_after_s,  # type: ignore[operator]
+            True,
+            v_drift_ned_m_s=held,
+        )
+        last = d.command.v_ned_m_s
+        v += (last + bias - v) * dt / lag_s
+        p = p + v * dt
+        low = min(low, float(rec[2] - p[2]))
+        sep = min(sep, float(np.linalg.norm(p - rec)))
+    return low, sep
+
+
+@pytest.mark.parametrize("stale_after_s", [None, 0.5])
+def test_a_sinking_vehicle_beside_the_receiver_keeps_its_height(
+    stale_after_s: float | None,
+) -> None:
+    low, sep = _fly_beside(MON, stale_after_s)
+    assert low > LIMITS.min_above_m - 0.1 and sep > 0.55, (low, sep)
+    # Without the guard (its radius too small to matter) and with a zero setpoint on stale
+    # vision (as before), the same flight sinks to the receiver's height.
+    blind = SafetyMonitor(
+        replace(LIMITS, guard_radius_m=1e-3, retreat_m_s=1e-9, retreat_climb_m_s=1e-9)
+    )
+    low_blind, _ = _fly_beside(blind, stale_after_s, hold_drift=False)
+    assert low_blind < 0.1, low_blind
 
 
 NAN = float("nan")
