@@ -249,12 +249,16 @@ def lock_command(
     ``v_trim_ned_m_s`` is added as is (``LockIntegrator``)."""
     err = np.asarray(p_target_ned_m, dtype=np.float64) - np.asarray(p_ebs_ned_m, dtype=np.float64)
     v_ff = np.asarray(v_feedforward_ned_m_s, dtype=np.float64)
-    v = v_ff + gains.kp_position_1_s * err
+    rel = gains.kp_position_1_s * err
     if v_ebs_ned_m_s is not None and gains.kv_velocity > 0:
-        v = v + gains.kv_velocity * (v_ff - np.asarray(v_ebs_ned_m_s, dtype=np.float64))
+        rel = rel + gains.kv_velocity * (v_ff - np.asarray(v_ebs_ned_m_s, dtype=np.float64))
     if v_trim_ned_m_s is not None:
-        v = v + np.asarray(v_trim_ned_m_s, dtype=np.float64)
-    v = saturate_ned(v, gains.max_horizontal_speed_m_s, gains.max_vertical_speed_m_s)
+        rel = rel + np.asarray(v_trim_ned_m_s, dtype=np.float64)
+    # The limits are on the motion relative to the receiver, the feed-forward outside them: in
+    # our velocity estimate's frame a hovering receiver moves at our EKF's bias (0.3-0.45 m/s
+    # vertically on PX4 SIH), and a cap on the sum left the EBS sinking beside it
+    # (docs/safety.md, the height guard).
+    v = v_ff + saturate_ned(rel, gains.max_horizontal_speed_m_s, gains.max_vertical_speed_m_s)
     yaw_rate = _clamp(
         gains.kp_yaw_1_s * wrap_deg(yaw_target_deg - yaw_ebs_deg), gains.max_yaw_rate_deg_s
     )

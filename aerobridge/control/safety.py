@@ -107,6 +107,7 @@ class SafetyMonitor:
         keepout_radius_m: float | None = None,
         near_speed_m_s: float | None = None,
         v_drift_ned_m_s: Vec3 | None = None,
+        v_reference_ned_m_s: Vec3 | None = None,
     ) -> SafetyDecision:
         """``keepout_radius_m``: the column's radius when it is not the configured one (the
         keep-out inflated by the GPS uncertainty before vision has the receiver);
@@ -114,7 +115,9 @@ class SafetyMonitor:
         column already holds every place the receiver may be); ``v_drift_ned_m_s``: the
         relative motion the setpoints do not explain (vision's relative velocity minus the last
         setpoint: the autopilot's velocity bias, the receiver's own drift), when known: the
-        look-ahead and the escape then answer what the vehicle really does."""
+        look-ahead and the escape then answer what the vehicle really does;
+        ``v_reference_ned_m_s``: the receiver's velocity in our frame (the law's feed-forward):
+        the speed caps near it are on the motion relative to it."""
         """The setpoint to send for ``cmd``; never raises (a bad input is a hold)."""
         checks = {
             "command": cmd.finite(),
@@ -127,6 +130,7 @@ class SafetyMonitor:
             or (_finite(keepout_radius_m) and keepout_radius_m > 0),
             "speed cap": near_speed_m_s is None or (_finite(near_speed_m_s) and near_speed_m_s > 0),
             "drift velocity": v_drift_ned_m_s is None or _finite(v_drift_ned_m_s, (3,)),
+            "reference velocity": v_reference_ned_m_s is None or _finite(v_reference_ned_m_s, (3,)),
         }
         for what, ok in checks.items():
             if not ok:
@@ -141,6 +145,7 @@ class SafetyMonitor:
                 keepout_radius_m,
                 near_speed_m_s,
                 v_drift_ned_m_s,
+                v_reference_ned_m_s,
             )
         except (ValueError, IndexError, FloatingPointError) as err:
             return _hold(f"safety: bad input ({err})")
@@ -158,6 +163,7 @@ class SafetyMonitor:
         keepout_radius_m: float | None,
         near_speed_m_s: float | None,
         v_drift_ned_m_s: Vec3 | None,
+        v_reference_ned_m_s: Vec3 | None,
     ) -> SafetyDecision:
         lim = self.limits
         drift = np.zeros(3) if v_drift_ned_m_s is None else np.asarray(v_drift_ned_m_s)
@@ -195,7 +201,10 @@ class SafetyMonitor:
             near_speed = lim.near_speed_m_s if near_speed_m_s is None else near_speed_m_s
             keepout = KeepOut(p_rec, radius)
             if r < lim.near_radius_m and not stale:
-                capped = saturate_ned(v, near_speed, lim.near_vertical_speed_m_s)
+                ref = (
+                    np.zeros(3) if v_reference_ned_m_s is None else np.asarray(v_reference_ned_m_s)
+                )
+                capped = ref + saturate_ned(v - ref, near_speed, lim.near_vertical_speed_m_s)
                 if not np.allclose(capped, v):
                     action = "limited"
                 v = capped
@@ -288,4 +297,5 @@ def control_step(
         keepout_radius_m,
         near_speed_m_s,
         v_drift_ned_m_s,
+        inputs.v_feedforward_ned_m_s,
     )

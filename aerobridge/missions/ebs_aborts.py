@@ -14,6 +14,7 @@ import asyncio
 
 from aerobridge.control.approach import Waypoint, backoff_point
 from aerobridge.flight.types import FlightMode
+from aerobridge.geometry import Vec3
 from aerobridge.missions.ebs_base import OFFBOARD_MODES, EbsPhase, departure_legs
 from aerobridge.missions.ebs_context import EbsContext
 from aerobridge.missions.outcomes import SUCCESS, Outcome, PhaseResult, SafeState
@@ -37,11 +38,14 @@ class AbortBackOff(EbsPhase):
     async def entry(self) -> PhaseResult | None:
         ctx = self.ctx
         await ctx.cancel_tasks(keep_vision=True)
-        own = ctx.own.pose()
-        est = ctx.tracker.estimate()
         job = ctx.job
-        p_rec = est.p_ned_m if est is not None else (job.p_receiver_ned_m if job else None)
+        # The back-off flies on GPS (vision stops here): the receiver goes into that frame.
         ctx.tracker.stop_vision()
+        p_rec = ctx.tracker.receiver_gps_ned_m()
+        if p_rec is None and job is not None:
+            p_rec = job.p_receiver_ned_m
+        self.p_receiver_ned_m = p_rec
+        own = ctx.own.gps_pose()
         if own is None or p_rec is None:
             self.target = None
         else:
@@ -76,7 +80,7 @@ class AbortBackOff(EbsPhase):
         # Backed off (or out of time for it, still commanding): on to the return.
         ctx.log.info("abort.backed_off", result=result.outcome.value)
         await ctx.stop_offboard()
-        return AbortReturn(ctx)
+        return AbortReturn(ctx, self.p_receiver_ned_m)
 
 
 class AbortReturn(EbsPhase):
@@ -86,8 +90,10 @@ class AbortReturn(EbsPhase):
     is_abort = True
     airborne = False  # a landing meanwhile ends it as landed, not as a fault
 
-    def __init__(self, ctx: EbsContext) -> None:
+    def __init__(self, ctx: EbsContext, p_receiver_ned_m: Vec3 | None = None) -> None:
+        """``p_receiver_ned_m``: the receiver in the GPS frame, when the caller knows it."""
         super().__init__(ctx)
+        self.p_receiver_ned_m = p_receiver_ned_m
         self.timeout_s = ABORT_RETURN_TIMEOUT_S
         self.hold = ctx.m.ebs.abort_safe_state == "holding_clear"
         want = FlightMode.HOLD if self.hold else FlightMode.RETURN_TO_LAUNCH
@@ -100,8 +106,11 @@ class AbortReturn(EbsPhase):
         ctx = self.ctx
         legs: list[Waypoint] = []
         if not self.hold:
-            est, job = ctx.tracker.estimate(), ctx.job
-            p_rec = est.p_ned_m if est is not None else (job.p_receiver_ned_m if job else None)
+            p_rec = self.p_receiver_ned_m
+            if p_rec is None:
+                p_rec = ctx.tracker.receiver_gps_ned_m()
+            if p_rec is None and ctx.job is not None:
+                p_rec = ctx.job.p_receiver_ned_m
             legs = departure_legs(ctx, p_rec)
         if legs:
             # Round the receiver's column first: RTL flies straight home over it otherwise.

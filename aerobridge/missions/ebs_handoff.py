@@ -247,9 +247,9 @@ class BackOff(EbsPhase):
         ctx.log.info(
             "handoff.done", receiver=job.receiver_id, deliveries=ctx.desk.deliveries_sortie
         )
-        est = ctx.tracker.estimate()
         ctx.tracker.stop_vision()
-        ctx.desk.finish_job(est.p_ned_m if est is not None else job.p_receiver_ned_m)
+        p_rec = ctx.tracker.receiver_gps_ned_m()  # the way home is flown on GPS
+        ctx.desk.finish_job(p_rec if p_rec is not None else job.p_receiver_ned_m)
         return SUCCESS
 
     async def abort(self, result: PhaseResult) -> SafeState | Phase:

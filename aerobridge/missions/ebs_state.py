@@ -38,6 +38,7 @@ class OwnState:
         self._dr_p: Vec3 | None = None
         self._dr_t = -math.inf
         self._dr_v: Vec3 = np.zeros(3)
+        self._dr_shift: Vec3 = np.zeros(3)
         self._offboard_since = -math.inf
         self._offboard_seen = False
         self._t_mode_command = -math.inf
@@ -99,6 +100,13 @@ class OwnState:
     def stop_dead_reckoning(self) -> None:
         self.dead_reckoning = False
 
+    def to_gps_frame(self, p_ned_m: Vec3) -> Vec3:
+        """A point of the frame the mission flies on now (dead-reckoned or GPS) in the GPS
+        frame. The two part at the velocity estimate's bias: on PX4 SIH, metres after a minute
+        of vision phases; a point kept across the switch back to GPS lands where it was meant
+        only converted."""
+        return np.asarray(p_ned_m, dtype=np.float64) + self._dr_shift
+
     def update(self) -> None:
         """Once per control tick: the newest telemetry into the history."""
         gps = self.gps_pose()
@@ -109,6 +117,7 @@ class OwnState:
         elif gps.t_s > self._dr_t:
             self._dr_p = self._dr_p + 0.5 * (self._dr_v + gps.v_ned_m_s) * (gps.t_s - self._dr_t)
         self._dr_t, self._dr_v = gps.t_s, gps.v_ned_m_s
+        self._dr_shift = gps.p_ned_m - self._dr_p
         self.history.add(
             OwnPose(
                 gps.t_s,

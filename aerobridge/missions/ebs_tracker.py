@@ -20,6 +20,7 @@ from aerobridge.control.dispense_gate import RelativeSample, relative_sample
 from aerobridge.control.estimator import FilterParams, ReceiverEstimate, RelativeStateFilter
 from aerobridge.control.relative import CameraMount, observe_receiver
 from aerobridge.flight.types import Stamped
+from aerobridge.geometry import Vec3
 from aerobridge.missions.ebs_state import OwnState
 from aerobridge.missions.ports import PoseSource, ReceiverStatus, VisionUnavailable
 
@@ -68,6 +69,8 @@ class ReceiverTracker:
         self._t_status_fused = -float("inf")
         # The receiver relative to the EBS, pose by pose, for the dispense gate (10 s at 30 fps).
         self.relative: deque[RelativeSample] = deque(maxlen=300)
+        # Where vision last put the receiver, in the GPS frame (set when vision stops).
+        self.last_gps_ned_m: Vec3 | None = None
 
     # --- reports ------------------------------------------------------------------------------
 
@@ -94,8 +97,17 @@ class ReceiverTracker:
     def estimate(self) -> ReceiverEstimate | None:
         return self.filter.estimate(self.clock.now())
 
+    def receiver_gps_ned_m(self) -> Vec3 | None:
+        """The receiver in the GPS frame: the vision estimate while vision runs, else where it
+        last put it (None if it never did)."""
+        est = self.estimate()
+        if self.vision_active and est is not None:
+            return self.own.to_gps_frame(est.p_ned_m)
+        return self.last_gps_ned_m
+
     def start_vision(self) -> None:
         """From now on fuse board poses (and fly on the dead-reckoned own position)."""
+        self.last_gps_ned_m = None
         self.filter.reset()
         self.relative.clear()
         self.vision_accepted = 0
@@ -104,6 +116,10 @@ class ReceiverTracker:
         self.poses.set_localising(True)
 
     def stop_vision(self) -> None:
+        est = self.estimate()
+        if self.vision_active and est is not None:
+            # Read before the own position leaves the dead-reckoned frame the estimate is in.
+            self.last_gps_ned_m = self.own.to_gps_frame(est.p_ned_m)
         self.vision_active = False
         self.poses.set_localising(False)
         self.own.stop_dead_reckoning()

@@ -429,3 +429,17 @@ def test_a_biased_vehicle_holding_outside_the_column_stays_out_only_when_drift_i
             p = p + v * dt
             min_r = min(min_r, math.hypot(*(p[:2] - rec[:2])))
         assert (min_r > LIMITS.keepout_radius_m) is stays_out, (lag_s, min_r)
+
+
+def test_the_near_caps_are_relative_to_the_receivers_motion() -> None:
+    rec = np.array([0.0, 0.0, -8.0])
+    p = np.array([-1.5, 0.0, -9.0])
+    ref = np.array([0.0, 0.0, -0.45])  # the receiver climbing, as our frame sees it
+    cmd = VelocityCommand(0.0, 0.0, -0.45 - 0.2, 0.0)
+    d = MON.filter(cmd, p, rec, 0.0, True, v_reference_ned_m_s=ref)
+    assert d.action == "pass" and d.command == cmd
+    assert MON.filter(cmd, p, rec, 0.0, True).command.down_m_s == -LIMITS.near_vertical_speed_m_s
+    fast = VelocityCommand(0.0, 0.0, -0.45 - 1.0, 0.0)
+    d = MON.filter(fast, p, rec, 0.0, True, v_reference_ned_m_s=ref)
+    assert d.action == "limited"
+    assert d.command.down_m_s == pytest.approx(-0.45 - LIMITS.near_vertical_speed_m_s)

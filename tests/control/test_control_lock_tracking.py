@@ -135,3 +135,26 @@ def test_integrator_is_bounded_and_only_near_the_target() -> None:
     assert np.isclose(trim[0], gains.max_integral_m_s)
     integrator.reset()
     assert not integrator.trim_ned_m_s.any()
+
+
+def test_the_caps_bound_the_motion_relative_to_the_receiver_not_the_feed_forward() -> None:
+    """In our velocity estimate's frame a hovering receiver moves at our EKF's bias (PX4 SIH:
+    0.45 m/s up while the EBS truly sank, docs/safety.md). A 0.3 m/s vertical cap on the sum
+    cannot follow it; the same cap on the relative part can, and still bounds the approach."""
+    gains = replace(LockGains(), max_vertical_speed_m_s=0.3)
+    v_ff = np.array([0.0, 0.0, -0.45])  # the receiver, as our biased frame sees it: climbing
+    cmd = lock_command(np.zeros(3), 0.0, np.zeros(3), 0.0, v_ff, gains, None, 0.05)
+    assert cmd.down_m_s == -0.45  # on target: follow it
+    far = lock_command(np.array([0.0, 0.0, -5.0]), 0.0, np.zeros(3), 0.0, v_ff, gains, None, 0.05)
+    assert far.down_m_s == -0.45 - 0.3  # the approach's own part capped
+    # Closed loop, starting on target with the frame drifting: the gap stays closed.
+    dt, p, p_rec, v = 0.05, np.zeros(3), np.zeros(3), np.array([0.0, 0.0, -0.45])
+    prev: VelocityCommand | None = None
+    worst = 0.0
+    for _ in range(200):
+        p_rec = p_rec + v_ff * dt
+        prev = lock_command(p_rec, 0.0, p, 0.0, v_ff, replace(gains, max_accel_m_s2=50.0), prev, dt)
+        v += (prev.v_ned_m_s - v) * dt / TAU_S
+        p = p + v * dt
+        worst = max(worst, float(np.linalg.norm(p - p_rec)))
+    assert worst < 0.05, worst

@@ -1,0 +1,89 @@
+"""The dead-reckoned frame and the GPS frame: a point kept across the switch lands where meant.
+
+Near the receiver the EBS flies on its position integrated from the velocity telemetry (vision
+and control share that frame). On PX4 SIH the velocity estimate carries a bias of 0.2-0.45 m/s,
+so after a minute the two frames part by metres; CI's PX4 run backed off 2 m toward the
+receiver's line home when the back-off point, computed in one frame, was flown in the other.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from aerobridge.config import AppConfig
+from aerobridge.flight.types import Attitude, Position, Stamped, VelocityNedMeas
+from aerobridge.geometry import GeoPoint, geodetic_from_ned
+from aerobridge.missions.ebs_state import OwnState
+
+ORIGIN = GeoPoint(47.0, 8.0, 500.0)
+
+
+class ManualClock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def now(self) -> float:
+        return self.t
+
+    async def sleep(self, duration_s: float) -> None:
+        self.t += duration_s
+
+
+@dataclass
+class BiasedVehicle:
+    """Reports its true position (GPS) and its true velocity plus a bias (the EKF's)."""
+
+    clock: ManualClock
+    p_ned_m: np.ndarray
+    v_ned_m_s: np.ndarray
+    bias_ned_m_s: np.ndarray
+
+    def step(self, dt_s: float) -> None:
+        self.clock.t += dt_s
+        self.p_ned_m = self.p_ned_m + self.v_ned_m_s * dt_s
+
+    def position(self) -> Stamped[Position]:
+        g = geodetic_from_ned(self.p_ned_m, ORIGIN)
+        return Stamped(
+            Position(g.lat_deg, g.lon_deg, g.alt_amsl_m, -float(self.p_ned_m[2])), self.clock.t
+        )
+
+    def velocity_ned(self) -> Stamped[VelocityNedMeas]:
+        v = self.v_ned_m_s + self.bias_ned_m_s
+        return Stamped(VelocityNedMeas(*map(float, v)), self.clock.t)
+
+    def attitude(self) -> Stamped[Attitude]:
+        return Stamped(Attitude(0.0, 0.0, 0.0), self.clock.t)
+
+
+def test_a_point_of_the_dead_reckoned_frame_converts_to_the_gps_frame() -> None:
+    clock = ManualClock()
+    vehicle = BiasedVehicle(
+        clock, np.array([0.0, 0.0, -5.0]), np.zeros(3), np.array([0.3, 0.0, -0.4])
+    )
+    own = OwnState(AppConfig(), vehicle, clock, logging.getLogger("test"))  # type: ignore[arg-type]
+    own.origin = ORIGIN
+    own.update()
+    own.start_dead_reckoning()
+    for _ in range(200):  # 10 s hovering, the velocity estimate biased
+        vehicle.step(0.05)
+        own.update()
+    dr = own.pose()
+    assert dr is not None
+    # The dead-reckoned frame believes it moved 3 m north and 4 m up; it did not.
+    assert np.allclose(dr.p_ned_m, [3.0, 0.0, -9.0], atol=0.05)
+    # A receiver seen 0.5 m north of us in that frame is 0.5 m north of our GPS position.
+    seen = dr.p_ned_m + np.array([0.5, 0.0, 0.5])
+    assert np.allclose(
+        own.to_gps_frame(seen), vehicle.p_ned_m + np.array([0.5, 0.0, 0.5]), atol=1e-6
+    )
+    own.stop_dead_reckoning()
+    vehicle.step(0.05)
+    own.update()
+    gps = own.pose()
+    assert gps is not None and np.allclose(gps.p_ned_m, vehicle.p_ned_m, atol=1e-6)
+    # Out of dead reckoning the frames are one.
+    assert np.allclose(own.to_gps_frame(gps.p_ned_m), gps.p_ned_m)
