@@ -371,6 +371,14 @@ class TimeoutsConfig(Section):
 
 class EbsMissionConfig(Section):
     control_rate_hz: float = Field(20.0, ge=1, le=200)
+    prepare_attempts: int = Field(
+        4,
+        ge=1,
+        le=20,
+        description="PREPAREs per handoff: a receiver that answers not ready (not holding "
+        "steadily yet) is asked again, prepare_retry_s later, while the lock holds",
+    )
+    prepare_retry_s: float = Field(1.0, gt=0, le=30, description="Pause before asking again")
     max_deliveries_per_sortie: int = Field(3, ge=1, le=3, description="Magazine of three")
     open_delay_s: float = Field(
         0.5,

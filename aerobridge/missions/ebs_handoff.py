@@ -60,6 +60,8 @@ class Handoff(EbsPhase):
         self.gate: DispenseGate | None = None
         self.gate_reason = ""
         self.gate_stops = 0
+        self.prepares = 0
+        self.t_prepare_again = math.inf  # after a "not ready": when to ask again
 
     def _to(self, stage: HandoffStage) -> None:
         self.stage = stage
@@ -76,10 +78,22 @@ class Handoff(EbsPhase):
             return PhaseResult(Outcome.REJECTED, "payload fault: EBS slide not closed")
         self.gate = DispenseGate(ctx.cfg, ctx.tracker, job.side)
         ctx.desk.take_inbox()
-        await ctx.desk.send(job.receiver_id, HandoffPrepare(job.handoff_id))
-        ctx.log.info("handoff.prepare", receiver=job.receiver_id, handoff_id=job.handoff_id)
-        self._to(HandoffStage.PREPARE)
+        await self._prepare()
         return None
+
+    async def _prepare(self) -> None:
+        ctx, job = self.ctx, self.ctx.job
+        assert job is not None
+        self.prepares += 1
+        self.t_prepare_again = math.inf
+        await ctx.desk.send(job.receiver_id, HandoffPrepare(job.handoff_id))
+        ctx.log.info(
+            "handoff.prepare",
+            receiver=job.receiver_id,
+            handoff_id=job.handoff_id,
+            attempt=self.prepares,
+        )
+        self._to(HandoffStage.PREPARE)
 
     async def _messages(self, now_s: float) -> PhaseResult | None:
         ctx, job = self.ctx, self.ctx.job
@@ -94,7 +108,13 @@ class Handoff(EbsPhase):
                 and self.stage is HandoffStage.PREPARE
             ):
                 if not msg.ready:
-                    return PhaseResult(Outcome.REJECTED, f"receiver not ready: {msg.reason}")
+                    if self.prepares >= ctx.m.ebs.prepare_attempts:
+                        return PhaseResult(Outcome.REJECTED, f"receiver not ready: {msg.reason}")
+                    # A hovering receiver on PX4 SIH is "not steady" 40 % of the time (its
+                    # EKF's velocity 0.3 m/s median): ask again while the lock holds.
+                    ctx.log.info("handoff.not_ready", reason=msg.reason, attempt=self.prepares)
+                    self.t_prepare_again = now_s + ctx.m.ebs.prepare_retry_s
+                    continue
                 ctx.log.info("handoff.ready", receiver=job.receiver_id)
                 open_in = ctx.m.ebs.open_delay_s
                 await ctx.desk.send(job.receiver_id, HandoffCommit(job.handoff_id, open_in))
@@ -125,8 +145,11 @@ class Handoff(EbsPhase):
         if said is not None:
             return said
         stage = self.stage
-        if stage is HandoffStage.PREPARE and now_s - self.t_stage > t.prepare_s:
-            return PhaseResult(Outcome.TIMEOUT, "receiver did not answer PREPARE")
+        if stage is HandoffStage.PREPARE and now_s >= self.t_prepare_again:
+            await self._prepare()
+        elif stage is HandoffStage.PREPARE and now_s - self.t_stage > t.prepare_s:
+            if self.t_prepare_again == math.inf:
+                return PhaseResult(Outcome.TIMEOUT, "receiver did not answer PREPARE")
         if stage is HandoffStage.COMMITTED and now_s >= self.t_open:
             ctx.log.info("payload.slide.opening")
             self.opening = ctx.spawn(ctx.payload.open_slide(ctx.cfg.payload.slide_timeout_s))
