@@ -38,7 +38,7 @@ import argparse
 import math
 import sys
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -72,7 +72,7 @@ from aerobridge.missions.ebs_tracker import _filter, camera_mount
 from aerobridge.sim.px4_autopilot import OffboardSetpoint
 from aerobridge.sim.px4_modes import Px4Mode
 from aerobridge.sim.vehicle import DEFAULT_HOME, SimVehicle, SimVehicleParams
-from aerobridge.slides import Pose, nominal_geometry
+from aerobridge.slides import Pose, SlideGeometry, nominal_geometry
 
 PHYSICS_DT_S = 0.005
 FRAME_BODY_NED = 8
@@ -98,6 +98,8 @@ class Condition:
     # still fly on their EKF-like errors (the receiver wanders): "ideal app sensors".
     exact_own: bool = False
     ideal_ebs: bool = False  # the EBS vehicle without estimator/GPS errors, the receiver PX4-like
+    # The camera's mount misalignment (roll, pitch, yaw deg) instead of the per-run +-1 deg draw.
+    mount_error_deg: tuple[float, float, float] | None = None
 
 
 def _gains(cfg: AppConfig) -> LockGains:
@@ -148,7 +150,21 @@ def _board_in_camera(
     return R_cam_board, t
 
 
-def run_once(gs: GainSet, cond: Condition, seed: int, hold_s: float) -> dict[str, float]:
+@dataclass
+class GateTrace:
+    """What ``scripts/bench_gate.py`` replays: the true relative poses at each camera frame and
+    the camera's view as the app gets it (delivered at, the sample at its capture time)."""
+
+    true_geom: SlideGeometry | None = None  # the world's slides (round the receiver's origin)
+    app_geom: SlideGeometry | None = None  # the app's (round the board centre)
+    settle_s: float = 0.0
+    true_samples: list[RelativeSample] = field(default_factory=list)
+    cam_samples: list[tuple[float, RelativeSample]] = field(default_factory=list)
+
+
+def run_once(
+    gs: GainSet, cond: Condition, seed: int, hold_s: float, trace: GateTrace | None = None
+) -> dict[str, float]:
     cfg = AppConfig()
     rng = np.random.default_rng(seed)
     base = SimVehicleParams(ideal=cond.ideal, gps_error=not cond.ideal)
@@ -187,6 +203,8 @@ def run_once(gs: GainSet, cond: Condition, seed: int, hold_s: float) -> dict[str
     mount_cfg = camera_mount(cfg)
     cam_err = cond.camera_errors
     mount_err = rng.uniform(-1.0, 1.0, 3) if cam_err else np.zeros(3)
+    if cond.mount_error_deg is not None:
+        mount_err = np.asarray(cond.mount_error_deg, dtype=np.float64)
     true_mount = CameraMount(
         mount_cfg.pitch_down_deg + mount_err[1],
         mount_cfg.yaw_deg + mount_err[2],
@@ -240,6 +258,8 @@ def run_once(gs: GainSet, cond: Condition, seed: int, hold_s: float) -> dict[str
     within_since: float | None = None
     settle_s = 10.0
     last_status_t = -1.0
+    if trace is not None:
+        trace.true_geom, trace.app_geom, trace.settle_s = true_geom, app_geom, settle_s
     while t < settle_s + hold_s:
         # Physics.
         gust = gust * math.exp(-PHYSICS_DT_S / 2.0) + cond.gust_sigma_m_s * math.sqrt(
@@ -264,6 +284,8 @@ def run_once(gs: GainSet, cond: Condition, seed: int, hold_s: float) -> dict[str
             rx_pose = Pose(rt.p_ned_m.copy(), rt.roll_deg, rt.pitch_deg, rt.yaw_deg)
             ebs_pose = Pose(et.p_ned_m.copy(), et.roll_deg, et.pitch_deg, et.yaw_deg)
             true_rel.append(RelativeSample(t, ebs_pose, rx_pose))
+            if trace is not None:
+                trace.true_samples.append(true_rel[-1])
             R, tv = _board_in_camera(rx_pose, ebs_pose, true_mount)
             if cam_err:
                 tv = tv + rng.normal(0.0, 0.0015, 3)
@@ -277,6 +299,8 @@ def run_once(gs: GainSet, cond: Condition, seed: int, hold_s: float) -> dict[str
                 filt.update_vision(observe_receiver(R, tv, at, mount_cfg))
                 rs = relative_sample(t_cap, R, tv, at.roll_deg, at.pitch_deg, mount_cfg)
                 cam_rel.append(rs)
+                if trace is not None:
+                    trace.cam_samples.append((t, rs))
                 cam_junction_ned = junction_tilt_ned(rs.ebs, rs.receiver, app_geom, at.yaw_deg)
         if t >= settle_s and t >= next_gate:
             # The dispense gate's verdict at 10 Hz over the hold: on the true poses (could a
