@@ -29,7 +29,18 @@ true junction outside while the battery is over it (0.6-0.75 s: what the world d
 left the envelope earlier in the push and came back). Also, per condition, the camera's junction
 error against the true one (p99 per axis, mm) and the true junction's share inside the envelope.
 
-    python scripts/bench_gate.py [--seeds 4] [--hold-s 30] [--rules "a;b"] [--conds "c;d"]
+Rules ("env" is the world's envelope as a box at 3 deg relative yaw: gap 5.25, overlap 1.5,
+lateral 1.72, below 1.0, above 2.5 cm; no magnet credit): "today (config)" ``start_verdict`` /
+``push_breach`` with ``mission.dispense_gate``; "box N% env" the same rule on N % of the
+envelope, the push stopped outside (1 + N) / 2 of it; "today, 0.5 s window"; "quantile 90% +
+env-5mm" 90 % of the window inside today's limits, all of it inside the envelope shrunk 5 mm,
+today's speed limit and push check; "forecast W s, env-M mm" every sample of the window, the
+line fitted through it at the newest sample, and that line carried to the slide's end, inside
+the envelope shrunk M mm, the push stopped when the newest sample or the line's forecast leaves
+the envelope shrunk M/2 mm. Two references that are not candidates show the bench sees drops:
+"box 100% env" and "newest in env" (start on the newest sample inside the envelope).
+
+    python scripts/bench_gate.py [--seeds 4] [--seed0 0] [--hold-s 30] [--rules "a;b"] [--conds "c;d"]
 """
 
 from __future__ import annotations
