@@ -9,7 +9,8 @@
 
 The link's wire messages and the missions' conversation messages differ in small ways, mapped
 here: the wire has no wind or handoff side in a request (wind 0, the configured side), no
-"not ready" answer (sent as an Abort with reason POSITION), the receiver's slide travels as its
+"not ready" answer (sent as an Abort with reason NOT_READY, read back as a not-ready answer: the
+EBS may ask again), the receiver's slide travels as its
 own SlideState message (folded into the next status here), and the open time is UNIX time on the
 EBS's clock (converted with the offset the session measures by ping).
 """
@@ -235,7 +236,9 @@ class SessionLink:
             if m.ready:
                 self._command(peer_id, wire.SyncReady(request_id=rid))
             else:
-                self._command(peer_id, wire.Abort(request_id=rid, reason=wire.AbortReason.POSITION))
+                self._command(
+                    peer_id, wire.Abort(request_id=rid, reason=wire.AbortReason.NOT_READY)
+                )
         elif isinstance(m, HandoffCommit):
             open_at = self.wall.unix_s() + m.open_in_s
             self._command(peer_id, wire.SyncOpenAt(request_id=rid, open_at_unix_s=open_at))
@@ -296,6 +299,8 @@ class SessionLink:
         if isinstance(m, wire.BatteryReceived):
             return HandoffReceived(hid)
         if isinstance(m, wire.Abort):
+            if m.reason is wire.AbortReason.NOT_READY:
+                return HandoffReady(hid, False, "not ready")
             return HandoffAbort(hid, m.reason.name.lower().replace("_", " "))
         if isinstance(m, wire.Complete):
             return HandoffDone(hid)
