@@ -98,7 +98,12 @@ class OwnState:
         self.dead_reckoning = True
 
     def stop_dead_reckoning(self) -> None:
+        """Back to GPS at once: the history is the GPS frame's from this tick (a dead-reckoned
+        pose left in it would be metres off the points now given in the GPS frame)."""
         self.dead_reckoning = False
+        self.history = PoseHistory(self.cfg.mission.filter.history_s)
+        self._dr_p = None
+        self.update()
 
     def to_gps_frame(self, p_ned_m: Vec3) -> Vec3:
         """A point of the frame the mission flies on now (dead-reckoned or GPS) in the GPS

@@ -81,6 +81,8 @@ def test_a_point_of_the_dead_reckoned_frame_converts_to_the_gps_frame() -> None:
         own.to_gps_frame(seen), vehicle.p_ned_m + np.array([0.5, 0.0, 0.5]), atol=1e-6
     )
     own.stop_dead_reckoning()
+    now = own.pose()  # at once, before the next tick
+    assert now is not None and np.allclose(now.p_ned_m, vehicle.p_ned_m, atol=1e-6)
     vehicle.step(0.05)
     own.update()
     gps = own.pose()
