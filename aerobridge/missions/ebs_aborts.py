@@ -41,7 +41,7 @@ class AbortBackOff(EbsPhase):
         job = ctx.job
         # The back-off flies on GPS (vision stops here): the receiver goes into that frame.
         ctx.tracker.stop_vision()
-        p_rec = ctx.tracker.receiver_gps_ned_m()
+        p_rec = ctx.tracker.receiver_gps_ned_m(job.handoff_id if job is not None else None)
         if p_rec is None and job is not None:
             p_rec = job.p_receiver_ned_m
         self.p_receiver_ned_m = p_rec
@@ -108,7 +108,7 @@ class AbortReturn(EbsPhase):
         if not self.hold:
             p_rec = self.p_receiver_ned_m
             if p_rec is None:
-                p_rec = ctx.tracker.receiver_gps_ned_m()
+                p_rec = ctx.tracker.receiver_gps_ned_m(ctx.job.handoff_id if ctx.job else None)
             if p_rec is None and ctx.job is not None:
                 p_rec = ctx.job.p_receiver_ned_m
             legs = departure_legs(ctx, p_rec)

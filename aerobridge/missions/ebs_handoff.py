@@ -271,7 +271,7 @@ class BackOff(EbsPhase):
             "handoff.done", receiver=job.receiver_id, deliveries=ctx.desk.deliveries_sortie
         )
         ctx.tracker.stop_vision()
-        p_rec = ctx.tracker.receiver_gps_ned_m()  # the way home is flown on GPS
+        p_rec = ctx.tracker.receiver_gps_ned_m(job.handoff_id)  # the way home is flown on GPS
         ctx.desk.finish_job(p_rec if p_rec is not None else job.p_receiver_ned_m)
         return SUCCESS
 

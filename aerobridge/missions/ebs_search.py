@@ -37,7 +37,7 @@ class Acquire(EbsPhase):
         ctx, s, job = self.ctx, self.ctx.m.search, self.ctx.job
         assert job is not None
         await ctx.start_offboard()
-        ctx.tracker.start_vision()
+        ctx.tracker.start_vision(job.handoff_id)
         self.candidates = Candidates(job.uncertainty, s.grid_step_m)
         g = ctx.m.approach_gains
         self.spec = SearchSpec(

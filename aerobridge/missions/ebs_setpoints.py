@@ -179,11 +179,15 @@ class SetpointPath:
         if keepout is not None:
             return keepout.centre_ned_m, keepout.radius_m, keepout.near_speed_m_s
         est = self.tracker.estimate()
-        if est is not None:
+        if est is not None and self.tracker.vision_active:
             return est.p_ned_m, None, None
         job = self.desk.job
         if job is None:
             return None, None, None
+        # Vision stopped for this job (an abort's back-off): we fly on GPS, so does the column.
+        seen = self.tracker.receiver_gps_ned_m(job.handoff_id)
+        if seen is not None:
+            return seen, None, None
         s = self.m.safety
         clearance = s.keepout_radius_m + s.keepout_margin_m + self.m.search.drift_margin_m
         return job.p_receiver_ned_m, job.uncertainty.radius_m + clearance, None

@@ -71,6 +71,7 @@ class ReceiverTracker:
         self.relative: deque[RelativeSample] = deque(maxlen=300)
         # Where vision last put the receiver, in the GPS frame (set when vision stops).
         self.last_gps_ned_m: Vec3 | None = None
+        self.vision_key: object = None
 
     # --- reports ------------------------------------------------------------------------------
 
@@ -97,17 +98,22 @@ class ReceiverTracker:
     def estimate(self) -> ReceiverEstimate | None:
         return self.filter.estimate(self.clock.now())
 
-    def receiver_gps_ned_m(self) -> Vec3 | None:
-        """The receiver in the GPS frame: the vision estimate while vision runs, else where it
-        last put it (None if it never did)."""
+    def receiver_gps_ned_m(self, key: object = None) -> Vec3 | None:
+        """The receiver vision was started for with ``key`` (the job's handoff id), in the GPS
+        frame: the vision estimate while vision runs, else where it last put it; None if it
+        never did, or for another key (another receiver)."""
+        if key != self.vision_key:
+            return None
         est = self.estimate()
         if self.vision_active and est is not None:
             return self.own.to_gps_frame(est.p_ned_m)
         return self.last_gps_ned_m
 
-    def start_vision(self) -> None:
-        """From now on fuse board poses (and fly on the dead-reckoned own position)."""
+    def start_vision(self, key: object = None) -> None:
+        """From now on fuse board poses (and fly on the dead-reckoned own position); ``key``
+        names the receiver (the job's handoff id)."""
         self.last_gps_ned_m = None
+        self.vision_key = key
         self.filter.reset()
         self.relative.clear()
         self.vision_accepted = 0

@@ -14,9 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from aerobridge.config import AppConfig
+from aerobridge.control.relative import ReceiverObservation
 from aerobridge.flight.types import Attitude, Position, Stamped, VelocityNedMeas
 from aerobridge.geometry import GeoPoint, geodetic_from_ned
 from aerobridge.missions.ebs_state import OwnState
+from aerobridge.missions.ebs_tracker import ReceiverTracker
 
 ORIGIN = GeoPoint(47.0, 8.0, 500.0)
 
@@ -89,3 +91,45 @@ def test_a_point_of_the_dead_reckoned_frame_converts_to_the_gps_frame() -> None:
     assert gps is not None and np.allclose(gps.p_ned_m, vehicle.p_ned_m, atol=1e-6)
     # Out of dead reckoning the frames are one.
     assert np.allclose(own.to_gps_frame(gps.p_ned_m), gps.p_ned_m)
+
+
+class IdlePoses:
+    """A camera that is never read (the test feeds the filter itself)."""
+
+    def set_localising(self, on: bool) -> None:
+        self.on = on
+
+
+def test_the_receiver_leaves_vision_in_the_gps_frame_and_only_for_its_own_job() -> None:
+    clock = ManualClock()
+    vehicle = BiasedVehicle(
+        clock, np.array([0.0, 0.0, -5.0]), np.zeros(3), np.array([0.0, 0.3, 0.0])
+    )
+    log = logging.getLogger("test")
+    own = OwnState(AppConfig(), vehicle, clock, log)  # type: ignore[arg-type]
+    own.origin = ORIGIN
+    own.update()
+    tracker = ReceiverTracker(AppConfig(), IdlePoses(), own, clock, log)  # type: ignore[arg-type]
+    tracker.start_vision(key=41)
+    for _ in range(100):  # 5 s: the dead-reckoned frame drifts 1.5 m east
+        vehicle.step(0.05)
+        own.update()
+        dr = own.pose()
+        assert dr is not None
+        # The receiver seen 0.5 m north of us, in the frame we fly on.
+        tracker.filter.update_vision(
+            ReceiverObservation(clock.t, dr.p_ned_m + np.array([0.5, 0.0, 0.5]), 0.0)
+        )
+    truth = vehicle.p_ned_m + np.array([0.5, 0.0, 0.5])
+    live = tracker.receiver_gps_ned_m(41)
+    assert live is not None and np.allclose(live, truth, atol=0.05)
+    tracker.stop_vision()
+    kept = tracker.receiver_gps_ned_m(41)
+    assert kept is not None and np.allclose(kept, truth, atol=0.05)
+    # The estimate itself stays in the dead-reckoned frame, 1.5 m east of the truth.
+    est = tracker.estimate()
+    assert est is not None and abs(est.p_ned_m[1] - truth[1] - 1.5) < 0.1
+    # Another job's receiver is not this one.
+    assert tracker.receiver_gps_ned_m(42) is None
+    tracker.start_vision(key=42)
+    assert tracker.receiver_gps_ned_m(41) is None
