@@ -15,6 +15,23 @@ def test_keepout_reaching_the_handoff_pose_is_refused(tmp_path: Path) -> None:
     assert str(p) in str(exc.value)
 
 
+@pytest.mark.parametrize(
+    "text",
+    [
+        "mission:\n  safety:\n    min_above_receiver_m: 0.5\n",  # the handoff is 0.5 m above
+        "mission:\n  safety:\n    min_above_receiver_m: .nan\n",
+        "mission:\n  safety:\n    stale_retreat_m_s: -0.1\n",
+        "mission:\n  ebs:\n    prepare_attempts: 0\n",
+    ],
+)
+def test_a_height_guard_or_retry_that_cannot_work_is_refused(tmp_path: Path, text: str) -> None:
+    p = tmp_path / "c.yaml"
+    p.write_text(text)
+    with pytest.raises(ConfigError) as exc:
+        load_config(p, environ={})
+    assert str(p) in str(exc.value) and "\n" not in str(exc.value).strip()
+
+
 def test_precedence_file_then_overrides_then_environment(tmp_path: Path) -> None:
     p = tmp_path / "c.yaml"
     p.write_text("flight:\n  connect_timeout_s: 1\n")

@@ -15,7 +15,12 @@ import asyncio
 from aerobridge.control.approach import Waypoint, backoff_point
 from aerobridge.flight.types import FlightMode
 from aerobridge.geometry import Vec3
-from aerobridge.missions.ebs_base import OFFBOARD_MODES, EbsPhase, departure_legs
+from aerobridge.missions.ebs_base import (
+    OFFBOARD_MODES,
+    EbsPhase,
+    departure_legs,
+    receiver_gps_ned_m,
+)
 from aerobridge.missions.ebs_context import EbsContext
 from aerobridge.missions.outcomes import SUCCESS, Outcome, PhaseResult, SafeState
 from aerobridge.missions.ports import HandoffAbort
@@ -41,10 +46,7 @@ class AbortBackOff(EbsPhase):
         job = ctx.job
         # The back-off flies on GPS (vision stops here): the receiver goes into that frame.
         ctx.tracker.stop_vision()
-        p_rec = ctx.tracker.receiver_gps_ned_m(job.handoff_id if job is not None else None)
-        if p_rec is None and job is not None:
-            p_rec = job.p_receiver_ned_m
-        self.p_receiver_ned_m = p_rec
+        p_rec = self.p_receiver_ned_m = receiver_gps_ned_m(ctx)
         own = ctx.own.gps_pose()
         if own is None or p_rec is None:
             self.target = None
@@ -107,11 +109,7 @@ class AbortReturn(EbsPhase):
         legs: list[Waypoint] = []
         if not self.hold:
             p_rec = self.p_receiver_ned_m
-            if p_rec is None:
-                p_rec = ctx.tracker.receiver_gps_ned_m(ctx.job.handoff_id if ctx.job else None)
-            if p_rec is None and ctx.job is not None:
-                p_rec = ctx.job.p_receiver_ned_m
-            legs = departure_legs(ctx, p_rec)
+            legs = departure_legs(ctx, p_rec if p_rec is not None else receiver_gps_ned_m(ctx))
         if legs:
             # Round the receiver's column first: RTL flies straight home over it otherwise.
             self.timeout_s += ctx.cfg.flight.goto_timeout_s * len(legs)

@@ -41,6 +41,16 @@ class EbsPhase(Phase):
         self.ctx = ctx
 
 
+def receiver_gps_ned_m(ctx: EbsContext) -> Vec3 | None:
+    """The current job's receiver in the GPS frame: where vision put it (converted out of the
+    dead-reckoned frame), else its reported GPS position; None without a job."""
+    job = ctx.job
+    if job is None:
+        return None
+    seen = ctx.tracker.receiver_gps_ned_m(job.handoff_id)
+    return seen if seen is not None else job.p_receiver_ned_m
+
+
 def departure_legs(ctx: EbsContext, p_rec: Vec3 | None = None) -> list[Waypoint]:
     """Before RTL: round the receiver's column (``p_rec``, else the last one served) at our
     height if the straight line home would pass over it (PX4's RTL flies straight home)."""

@@ -18,7 +18,12 @@ from typing import Any
 
 from aerobridge.control.approach import backoff_point
 from aerobridge.missions.ebs_aborts import AbortReturn, abort_near_receiver
-from aerobridge.missions.ebs_base import OFFBOARD_MODES, EbsPhase, task_result
+from aerobridge.missions.ebs_base import (
+    OFFBOARD_MODES,
+    EbsPhase,
+    receiver_gps_ned_m,
+    task_result,
+)
 from aerobridge.missions.ebs_context import EbsContext
 from aerobridge.missions.ebs_dispense import DispenseGate
 from aerobridge.missions.outcomes import SUCCESS, Outcome, PhaseResult, SafeState
@@ -145,10 +150,10 @@ class Handoff(EbsPhase):
         if said is not None:
             return said
         stage = self.stage
-        if stage is HandoffStage.PREPARE and now_s >= self.t_prepare_again:
-            await self._prepare()
-        elif stage is HandoffStage.PREPARE and now_s - self.t_stage > t.prepare_s:
-            if self.t_prepare_again == math.inf:
+        if stage is HandoffStage.PREPARE:
+            if now_s >= self.t_prepare_again:
+                await self._prepare()
+            elif self.t_prepare_again == math.inf and now_s - self.t_stage > t.prepare_s:
                 return PhaseResult(Outcome.TIMEOUT, "receiver did not answer PREPARE")
         if stage is HandoffStage.COMMITTED and now_s >= self.t_open:
             ctx.log.info("payload.slide.opening")
@@ -271,8 +276,9 @@ class BackOff(EbsPhase):
             "handoff.done", receiver=job.receiver_id, deliveries=ctx.desk.deliveries_sortie
         )
         ctx.tracker.stop_vision()
-        p_rec = ctx.tracker.receiver_gps_ned_m(job.handoff_id)  # the way home is flown on GPS
-        ctx.desk.finish_job(p_rec if p_rec is not None else job.p_receiver_ned_m)
+        p_rec = receiver_gps_ned_m(ctx)  # the way home is flown on GPS
+        assert p_rec is not None
+        ctx.desk.finish_job(p_rec)
         return SUCCESS
 
     async def abort(self, result: PhaseResult) -> SafeState | Phase:
