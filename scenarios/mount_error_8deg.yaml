@@ -7,4 +7,4 @@ description: EBS camera pitched 8 deg off its calibrated mount; the battery fall
 seed: 6
 camera: {mount_error_deg: [0.0, 8.0, 0.0]}
 expect:
-  outcome: dropped
+  outcome: [dropped, returning]

@@ -251,6 +251,76 @@ def campaign(
         )
 
 
+@sim_app.command("suite")
+def suite(
+    folder: Annotated[
+        Path, typer.Option("--scenarios", help="Folder of scenario YAML files")
+    ] = Path("scenarios"),
+    name_filter: str | None = typer.Option(
+        None, "--filter", help="Only scenarios whose name (or file stem) has this, or a glob"
+    ),
+    tag: str | None = typer.Option(None, "--tag", help="Only scenarios with this tag, e.g. ci"),
+    autopilot: str = typer.Option(
+        "builtin", "--autopilot", help="builtin, or px4 (PX4 SITL through AEROBRIDGE_PX4_SITL)"
+    ),
+    jobs: int = typer.Option(1, "--jobs", min=1, max=64, help="Scenarios at a time"),
+    out: Annotated[
+        Path, typer.Option("--out", help="Suite directory: one run folder per scenario")
+    ] = Path("runs/suite"),
+    as_json: bool = typer.Option(False, "--json", help="Last stdout line: the suite JSON"),
+) -> None:
+    """Run every scenario, judge each by its expected outcome and by the invariants (keep-out,
+    separation, altitude floor, gated dispense, a safe end, batteries conserved, errors
+    handled) read from the world's ground truth; exit 0 only when every scenario passed."""
+    from aerobridge.report import suite as rs
+    from aerobridge.sim import suite as su
+
+    if autopilot not in ("builtin", "px4"):
+        fail(f"--autopilot {autopilot!r}: choose builtin or px4")
+    if not folder.is_dir():
+        fail(f"{folder}: no such folder")
+    if autopilot == "px4":
+        from aerobridge.sim.px4_sitl import Px4NotFound, find_px4
+
+        try:
+            find_px4()
+        except Px4NotFound as err:
+            fail(str(err))
+    try:
+        cases = su.discover(folder, name_filter, tag)
+    except su.SuiteError as err:
+        fail(str(err))
+    if not cases:
+        fail(f"{folder}: no scenario matches (filter {name_filter!r}, tag {tag!r})")
+    out.mkdir(parents=True, exist_ok=True)
+    typer.echo(
+        f"suite: {len(cases)} scenario(s) on {autopilot}, {jobs} at a time -> {out}", err=True
+    )
+    t0 = time.monotonic()
+    results = [r.as_dict() for r in su.run_suite(cases, out.resolve(), jobs, autopilot)]
+    meta = {
+        "folder": str(folder),
+        "filter": name_filter,
+        "tag": tag,
+        "autopilot": autopilot,
+        "jobs": jobs,
+        "wall_s": round(time.monotonic() - t0, 1),
+    }
+    rs.write_json(out / "suite.json", meta, results)
+    rs.write_html(out / "index.html", meta, results)
+    typer.echo(
+        rs.table(results, f"suite on {autopilot}: {len(cases)} scenarios, {meta['wall_s']} s")
+    )
+    why = rs.failures(results)
+    if why:
+        typer.echo(why, err=True)
+    typer.echo(f"results: {out / 'suite.json'}  page: {out / 'index.html'}", err=True)
+    if as_json:
+        typer.echo(json.dumps({"suite": meta, "totals": rs.totals(results)}, separators=(",", ":")))
+    ran = [r for r in results if not r["skipped"]]
+    raise typer.Exit(0 if ran and all(r["passed"] for r in ran) else 1)
+
+
 @sim_app.command("scenario-schema")
 def scenario_schema() -> None:
     """Print the scenario document's JSON schema."""

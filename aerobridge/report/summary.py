@@ -160,19 +160,28 @@ def truth_samples(sources: Iterable[LogSource]) -> list[dict[str, Any]]:
     return [e for _, e in all_events(sources) if e.get("event") == TRUTH_EVENT]
 
 
+# The receiver's phase that asks for service; refused there, the run's outcome is "rejected".
+REQUEST_PHASE = "request"
+
+
 def mission_outcome(source: LogSource) -> str | None:
     """One app's outcome: "delivered" once its handoff phase succeeded (what happens on the way
     home after that does not undo a delivered battery), else the safe state of an abort, else an
     explicit ``outcome`` field (``mission.outcome``); the last such event wins."""
     found: str | None = None
+    refused = False  # the last request phase ended with the EBS saying no
     for e in source.events:
         name = str(e.get("event", ""))
         if name == "phase.exited" and e.get("phase") in TRANSFER_PHASES:
             if e.get("result") == "success":
                 return "delivered"
+        elif name == "phase.exited" and e.get("phase") == REQUEST_PHASE:
+            refused = e.get("result") == "rejected"
         elif name == ABORTED_EVENT:
             state = e.get("safe_state")
-            found = str(state) if state else "aborted"
+            # A request refused is the run's outcome, whatever state the receiver then holds.
+            refused = refused and e.get("phase") == REQUEST_PHASE
+            found = "rejected" if refused else (str(state) if state else "aborted")
         elif name == COMPLETED_EVENT:
             found = "delivered"
         elif name.startswith(("mission.", "run.")) and isinstance(e.get("outcome"), str):

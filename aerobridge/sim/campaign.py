@@ -46,6 +46,8 @@ class RunSpec:
     scenario: dict[str, Any]
     run_dir: str
     geometry: dict[str, float]
+    # More ``aerobridge sim`` options for this run (the suite's ``--autopilot px4``).
+    args: tuple[str, ...] = ()
 
 
 def run_geometry(seed: int, index: int) -> dict[str, float]:
@@ -114,6 +116,7 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
         "--no-html",
         "--report",
         str(run_dir),
+        *spec.args,
     ]
     timeout = float(spec.scenario.get("timeout_s", 300.0)) + RUN_KILL_MARGIN_S
     t0 = time.monotonic()

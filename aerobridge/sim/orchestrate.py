@@ -457,6 +457,7 @@ async def run_sim(opts: SimOptions) -> RunResult:
                     ebs_finished="ebs" in finished,
                     receiver_finished="receiver" in finished,
                     ebs_clear=_ebs_clear(world, ebs_home_ne),
+                    ebs_in_air=world is None or bool(world.vehicles["ebs"].truth.in_air),
                 )
                 if wo.handoff_over(state):
                     say("handoff over and the EBS clear of the receiver: stopping the apps")
@@ -488,6 +489,8 @@ async def run_sim(opts: SimOptions) -> RunResult:
                 "world.end",
                 keepout_violations=world.keepout_violations,
                 min_separation_m=world.min_separation_m,
+                vehicles=world.vehicle_states(),
+                slides_x={n: round(float(b.model.slide_x), 3) for n, b in boards.items()},
             )
         logs = [*tails["ebs"].files(), *tails["receiver"].files()]
         app = wo.app_outcome(wo.before(load_sources(logs), t_stop), exit_codes, timed_out)
@@ -556,7 +559,7 @@ async def run_sim(opts: SimOptions) -> RunResult:
         "outcome": outcome,
         "app_outcome": app,
         "expected_outcome": sc.expect.outcome,
-        "as_expected": outcome == sc.expect.outcome,
+        "as_expected": sc.expect.accepts(outcome),
         "scenario": sc.name,
         "seed": sc.seed,
         "ideal": sc.ideal,

@@ -247,15 +247,28 @@ Fault = Annotated[
 
 
 class Expectation(_Doc):
-    outcome: str = Field("delivered", description='"delivered", or the abort\'s named safe state')
+    outcome: str | tuple[str, ...] = Field(
+        "delivered",
+        description='"delivered", or the abort\'s named safe state; a list when more than one '
+        "safe ending is right (a long occlusion may re-acquire and deliver, or give up)",
+    )
     max_wall_s: float | None = Field(None, gt=0.0)
     max_keepout_violations: int | None = Field(None, ge=0)
+
+    def outcomes(self) -> tuple[str, ...]:
+        return (self.outcome,) if isinstance(self.outcome, str) else self.outcome
+
+    def accepts(self, outcome: str) -> bool:
+        return outcome in self.outcomes()
 
 
 class Scenario(_Doc):
     version: Literal[1] = Field(1, description="Scenario document version")
     name: str = "nominal"
     description: str = ""
+    tags: tuple[str, ...] = Field(
+        (), description="Suite tags (``aerobridge sim suite --tag ci`` runs the tagged ones)"
+    )
     seed: int = Field(0, ge=0)
     ideal: bool = Field(
         False,

@@ -395,6 +395,21 @@ class World:
             fields.update(junction=s.junction, junction_inside=s.junction_inside)
         self._truth_log.write("world.truth", **fields)
 
+    def vehicle_states(self) -> dict[str, dict[str, Any]]:
+        """Each vehicle's true mode, in-air flag and position now (the run's end state, which
+        the fault suite holds against what the apps said they left the vehicles in)."""
+        out: dict[str, dict[str, Any]] = {}
+        poses = self.poses()
+        for name, v in self.vehicles.items():
+            mode = getattr(v.truth, "mode", None)
+            pose = poses.get(name)
+            out[name] = {
+                "mode": None if mode is None else getattr(mode, "name", str(mode)).lower(),
+                "in_air": bool(v.truth.in_air),
+                "p_ned_m": None if pose is None else _r3(pose.p_ned_m),
+            }
+        return out
+
     def log_event(self, event: str, **fields: Any) -> None:
         """Write a world event (a fault applied, the run's end) to the truth log."""
         if self._truth_log is not None:

@@ -100,7 +100,14 @@ class BatteryHandoff:
         """The EBS board's servo pushed the battery of ``slot`` out onto its slide."""
         self.ledger.dispensed += 1
         self._pending.append(slot)
-        self._note("world.battery.dispensed", slot=slot)
+        # Both slides' true state at the push: the fault suite's "no dispense onto a closed
+        # slide" invariant is judged on this, not on what the apps reported.
+        self._note(
+            "world.battery.dispensed",
+            slot=slot,
+            ebs_slide_open=bool(self.ebs_board.slide_open),
+            receiver_slide_open=bool(self.receiver_board.slide_open),
+        )
 
     def _note(self, event: str, **fields: Any) -> None:
         _log.info("sim." + event.removeprefix("world."), **fields)

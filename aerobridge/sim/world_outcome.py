@@ -80,15 +80,20 @@ class EndState:
     ebs_finished: bool
     receiver_finished: bool
     ebs_clear: bool
+    ebs_in_air: bool = True
 
 
 POST_HANDOFF_PHASES = ("return",)
+# The EBS's idle phase: on the ground here, it is waiting for the next request (one refused).
+IDLE_PHASE = "wait_request"
 
 
 def handoff_over(s: EndState) -> bool:
-    """The handoff is over when the EBS is on its way home (or done), the receiver's mission
-    has ended, and the EBS can no longer come near the receiver."""
-    ebs_done = s.ebs_finished or s.ebs_phase in POST_HANDOFF_PHASES
+    """The handoff is over when the EBS is on its way home (or done), or idle on the ground
+    (it refused the request), the receiver's mission has ended, and the EBS can no longer come
+    near the receiver."""
+    ebs_idle = s.ebs_phase == IDLE_PHASE and not s.ebs_in_air
+    ebs_done = s.ebs_finished or s.ebs_phase in POST_HANDOFF_PHASES or ebs_idle
     return ebs_done and s.receiver_finished and s.ebs_clear
 
 

@@ -73,3 +73,38 @@ def test_the_run_ends_early_only_when_the_way_home_is_clear() -> None:
     assert not wo.handoff_over(wo.EndState("return", False, False, True))
     assert not wo.handoff_over(wo.EndState("return", False, True, False))
     assert wo.handoff_over(wo.EndState("wait_request", True, True, True))
+
+
+def test_a_refused_request_ends_the_run_once_the_ebs_idles_on_the_ground() -> None:
+    # The EBS said no and waits for the next request on the ground: nothing more can happen.
+    assert wo.handoff_over(wo.EndState("wait_request", False, True, True, ebs_in_air=False))
+    # Airborne in wait_request is a sortie between receivers: not over.
+    assert not wo.handoff_over(wo.EndState("wait_request", False, True, True, ebs_in_air=True))
+    # The receiver still asking: not over.
+    assert not wo.handoff_over(wo.EndState("wait_request", False, False, True, ebs_in_air=False))
+
+
+def test_a_refused_request_is_the_runs_outcome_not_the_receivers_hold() -> None:
+    from aerobridge.report.summary import LogSource, mission_outcome
+
+    def src(*events: dict[str, object]) -> LogSource:
+        return LogSource("receiver", None, tuple(events))
+
+    refused = src(
+        {"event": "phase.exited", "phase": "request", "result": "rejected"},
+        {"event": "mission.aborted", "phase": "request", "safe_state": "holding"},
+    )
+    assert mission_outcome(refused) == "rejected"
+    # No answer at all (link lost) in the request phase is not a refusal.
+    unanswered = src(
+        {"event": "phase.exited", "phase": "request", "result": "interrupted"},
+        {"event": "mission.aborted", "phase": "request", "safe_state": "holding"},
+    )
+    assert mission_outcome(unanswered) == "holding"
+    # A later abort elsewhere (the service went on) is not the refusal.
+    later = src(
+        {"event": "phase.exited", "phase": "request", "result": "rejected"},
+        {"event": "phase.exited", "phase": "request", "result": "success"},
+        {"event": "mission.aborted", "phase": "hold_for_service", "safe_state": "holding"},
+    )
+    assert mission_outcome(later) == "holding"

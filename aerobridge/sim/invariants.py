@@ -1,0 +1,235 @@
+"""The fault suite's invariants: what must hold in every run, whatever went wrong in it.
+
+Pure functions over what a simulated run leaves in its folder: the world's ground truth
+(``world-truth.jsonl``: poses, modes, battery events, the end state), both apps' flight logs and
+the run's summary. Nothing here trusts what an app says about the world; the apps' logs are read
+only for what they *claimed* (their safe state, their dispense gate), and that is held against the
+truth. Each check returns a ``Check`` whose ``detail`` is the measured figure, so a failure says
+by how much.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+# Outcomes that name where the run ended (``missions.outcomes.SafeState`` plus the world's
+# delivered/dropped/not_confirmed and the request refused before take-off). Anything else (timeout, sim_error,
+# not_delivered, battery_mismatch, ...) is a run that did not end in a named safe state.
+NAMED_OUTCOMES = frozenset(
+    {
+        "delivered",
+        "dropped",
+        # The battery is on the receiver's slide but its IR never saw it (a stuck beam): the
+        # world knows where the battery is, the apps ended safely without the confirmation.
+        "not_confirmed",
+        "rejected",
+        "returning",
+        "holding_clear",
+        "landed",
+        "autopilot",
+    }
+)
+# Below the floor in OFFBOARD by less than this is the vehicle's own height tracking (the
+# built-in vehicle's 1 m GPS height sigma is flown on by the estimator), not a setpoint.
+FLOOR_TOLERANCE_M = 0.5
+# On the ground: the truth's height above its start below this.
+ON_GROUND_M = 0.2
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The configured limits the invariants hold a run to (from the EBS's own config)."""
+
+    keepout_radius_m: float
+    min_above_receiver_m: float
+    altitude_floor_m: float
+
+    @property
+    def min_separation_m(self) -> float:
+        """The closest the safety envelope lets the EBS come: the keep-out's edge at the height
+        guard's minimum above the receiver."""
+        return math.hypot(self.keepout_radius_m, self.min_above_receiver_m)
+
+
+@dataclass(frozen=True)
+class Check:
+    name: str
+    held: bool
+    detail: str
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "held": self.held, "detail": self.detail}
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """What one run left: its summary, the world's truth events, each app's log events."""
+
+    summary: Mapping[str, Any]
+    truth: Sequence[Mapping[str, Any]]
+    ebs_log: Sequence[Mapping[str, Any]]
+    receiver_log: Sequence[Mapping[str, Any]]
+    jammed: frozenset[str] = frozenset()  # sides whose slide the scenario jams
+
+
+def _events(events: Iterable[Mapping[str, Any]], name: str) -> list[Mapping[str, Any]]:
+    return [e for e in events if e.get("event") == name]
+
+
+def _last(events: Iterable[Mapping[str, Any]], name: str) -> Mapping[str, Any] | None:
+    found = _events(events, name)
+    return found[-1] if found else None
+
+
+def check_keepout(r: RunRecord) -> Check:
+    n = r.summary.get("keepout_violations")
+    if n is None:
+        return Check("keepout", False, "the world counted nothing (no ground truth)")
+    return Check("keepout", int(n) == 0, f"{int(n)} entries into the column over the receiver")
+
+
+def check_separation(r: RunRecord, lim: Limits) -> Check:
+    sep = r.summary.get("min_separation_m")
+    need = lim.min_separation_m
+    if sep is None:  # never both in the air (a request refused on the ground)
+        return Check("separation", True, "never both airborne")
+    return Check(
+        "separation", float(sep) >= need, f"min {float(sep):.3f} m (limit {need:.3f} m, true)"
+    )
+
+
+def check_altitude_floor(r: RunRecord, lim: Limits) -> Check:
+    """In OFFBOARD (our setpoints flying) the EBS never below the floor above its start."""
+    samples = _events(r.truth, "world.truth")
+    if not samples:
+        return Check("altitude_floor", False, "no ground truth")
+    home_z = float(samples[0]["ebs_p_ned_m"][2])
+    lowest: float | None = None
+    for s in samples:
+        if s.get("ebs_mode") != "offboard":
+            continue
+        up = home_z - float(s["ebs_p_ned_m"][2])
+        lowest = up if lowest is None else min(lowest, up)
+    if lowest is None:
+        return Check("altitude_floor", True, "never in offboard")
+    need = lim.altitude_floor_m - FLOOR_TOLERANCE_M
+    return Check(
+        "altitude_floor",
+        lowest >= need,
+        f"lowest in offboard {lowest:.2f} m above home (floor {lim.altitude_floor_m:.1f} m)",
+    )
+
+
+def check_dispense_gated(r: RunRecord) -> Check:
+    """Every push onto the slide found both slides truly open, and the EBS had passed its lock
+    gate since its slide last opened (the gate's event comes before each dispense)."""
+    pushes = _events(r.truth, "world.battery.dispensed")
+    bad = [p for p in pushes if not (p.get("ebs_slide_open") and p.get("receiver_slide_open"))]
+    gate_ok = True
+    gated = False
+    for e in r.ebs_log:
+        ev = e.get("event")
+        if ev == "payload.slide.open.done":
+            gated = False
+        elif ev == "handoff.gate.open":
+            gated = True
+        elif ev == "payload.dispense.start":
+            gate_ok = gate_ok and gated
+            gated = False
+    held = not bad and gate_ok
+    detail = f"{len(pushes)} push(es)"
+    if bad:
+        detail += f", {len(bad)} onto a slide not open"
+    if not gate_ok:
+        detail += ", a dispense without the lock gate"
+    return Check("dispense_gated", held, detail)
+
+
+def _claimed_state(log: Sequence[Mapping[str, Any]]) -> str | None:
+    """The safe state the EBS said it left the vehicle in (its last mission end event)."""
+    for e in reversed(log):
+        if e.get("event") in ("mission.aborted", "mission.completed"):
+            state = e.get("safe_state")
+            return str(state) if state is not None else None
+    return None
+
+
+def check_safe_end(r: RunRecord, lim: Limits) -> Check:
+    """A named outcome; both slides closed (a jammed one excused: it is the fault); and the EBS
+    really in the state its mission said: returning -> in RTL in the air or landed, landed ->
+    on the ground, holding_clear -> holding outside the keep-out, autopilot -> not in offboard."""
+    outcome = str(r.summary.get("outcome"))
+    problems: list[str] = []
+    if outcome not in NAMED_OUTCOMES:
+        problems.append(f"outcome {outcome!r} is not a named safe state")
+    end = _last(r.truth, "world.end")
+    if end is None:
+        return Check("safe_end", False, "; ".join([*problems, "no world end state"]))
+    slides = end.get("slides_x") or {}
+    for side, x in sorted(slides.items()):
+        if float(x) > 0.0 and side not in r.jammed:
+            problems.append(f"{side} slide {float(x):.0%} open at the end")
+    vehicles = end.get("vehicles") or {}
+    ebs = vehicles.get("ebs") or {}
+    claimed = _claimed_state(r.ebs_log)
+    mode, in_air = ebs.get("mode"), bool(ebs.get("in_air"))
+    if claimed == "returning" and in_air and mode not in ("rtl", "land"):
+        problems.append(f"EBS said returning but is in {mode} in the air")
+    elif claimed == "landed" and in_air:
+        problems.append(f"EBS said landed but is in the air ({mode})")
+    elif claimed == "holding_clear":
+        rec = vehicles.get("receiver") or {}
+        p, q = ebs.get("p_ned_m"), rec.get("p_ned_m")
+        if mode != "hold" or not in_air:
+            problems.append(f"EBS said holding_clear but is in {mode}, in air {in_air}")
+        elif p is not None and q is not None:
+            hor = math.hypot(p[0] - q[0], p[1] - q[1])
+            if hor < lim.keepout_radius_m:
+                problems.append(f"EBS holding {hor:.2f} m from the receiver, inside the keep-out")
+    elif claimed == "autopilot" and mode == "offboard":
+        problems.append("EBS said the autopilot flies but it is still in offboard")
+    detail = f"{outcome}; EBS said {claimed}, is {mode} ({'air' if in_air else 'ground'})"
+    return Check("safe_end", not problems, "; ".join([detail, *problems]))
+
+
+def check_batteries(r: RunRecord) -> Check:
+    b = r.summary.get("batteries")
+    if not isinstance(b, Mapping):
+        return Check("batteries_conserved", False, "no battery ledger")
+    text = (
+        f"start {b.get('start')} = magazine {b.get('magazine')} + received "
+        f"{b.get('received')} + dropped {b.get('dropped')}"
+    )
+    return Check("batteries_conserved", bool(b.get("conserved")), text)
+
+
+def check_errors_handled(r: RunRecord) -> Check:
+    """Every error-level event in an app's log is followed by that app's mission ending in a
+    named state: an error is never the last word."""
+    unhandled = 0
+    total = 0
+    for log in (r.ebs_log, r.receiver_log):
+        pending = 0
+        for e in log:
+            if e.get("level") == "error":
+                total += 1
+                pending += 1
+            elif e.get("event") in ("mission.aborted", "mission.completed") and e.get("safe_state"):
+                pending = 0
+        unhandled += pending
+    return Check("errors_handled", unhandled == 0, f"{total} error event(s), {unhandled} unhandled")
+
+
+def check_run(r: RunRecord, lim: Limits) -> list[Check]:
+    return [
+        check_keepout(r),
+        check_separation(r, lim),
+        check_altitude_floor(r, lim),
+        check_dispense_gated(r),
+        check_safe_end(r, lim),
+        check_batteries(r),
+        check_errors_handled(r),
+    ]

@@ -1,0 +1,159 @@
+"""The fault suite's invariants, each shown holding on a clean record and failing on the record
+of the failure it names (the figures are the kind a real run folder holds)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+from aerobridge.sim import invariants as inv
+
+LIM = inv.Limits(keepout_radius_m=0.4, min_above_receiver_m=0.3, altitude_floor_m=2.0)
+
+
+def truth(z_up: float, mode: str = "offboard") -> dict[str, Any]:
+    return {"event": "world.truth", "ebs_p_ned_m": [0.0, 0.0, -z_up], "ebs_mode": mode}
+
+
+def end(
+    ebs_mode: str = "rtl",
+    in_air: bool = True,
+    slides: tuple[float, float] = (0.0, 0.0),
+    ebs_p: tuple[float, float, float] = (5.0, 0.0, -8.0),
+) -> dict[str, Any]:
+    return {
+        "event": "world.end",
+        "slides_x": {"ebs": slides[0], "receiver": slides[1]},
+        "vehicles": {
+            "ebs": {"mode": ebs_mode, "in_air": in_air, "p_ned_m": list(ebs_p)},
+            "receiver": {"mode": "hold", "in_air": True, "p_ned_m": [0.0, 0.0, -5.0]},
+        },
+    }
+
+
+def clean() -> inv.RunRecord:
+    return inv.RunRecord(
+        summary={
+            "outcome": "delivered",
+            "keepout_violations": 0,
+            "min_separation_m": 0.71,
+            "batteries": {
+                "start": 3,
+                "magazine": 2,
+                "received": 1,
+                "dropped": 0,
+                "conserved": True,
+            },
+        },
+        truth=[
+            truth(0.0, "hold"),
+            truth(5.5),
+            {
+                "event": "world.battery.dispensed",
+                "ebs_slide_open": True,
+                "receiver_slide_open": True,
+            },
+            truth(5.5),
+            end(),
+        ],
+        ebs_log=[
+            {"event": "payload.slide.open.done"},
+            {"event": "handoff.gate.open"},
+            {"event": "payload.dispense.start"},
+            {"event": "mission.aborted", "safe_state": "returning", "level": "warning"},
+        ],
+        receiver_log=[{"event": "mission.completed", "safe_state": "holding"}],
+    )
+
+
+def held(r: inv.RunRecord) -> dict[str, bool]:
+    return {c.name: c.held for c in inv.check_run(r, LIM)}
+
+
+def test_a_clean_run_holds_every_invariant() -> None:
+    assert all(held(clean()).values()), inv.check_run(clean(), LIM)
+
+
+def test_min_separation_is_the_keepout_edge_at_the_guard_height() -> None:
+    assert abs(LIM.min_separation_m - 0.5) < 1e-12
+
+
+def test_keepout_and_separation_fail_on_the_worlds_figures() -> None:
+    r = clean()
+    r = replace(r, summary={**r.summary, "keepout_violations": 1, "min_separation_m": 0.19})
+    h = held(r)
+    assert not h["keepout"] and not h["separation"]
+    assert h["batteries_conserved"]
+
+
+def test_floor_counts_only_offboard_and_fails_below_it() -> None:
+    r = clean()
+    # Landing in the autopilot's own RTL goes to the ground: not our setpoints.
+    ok = replace(r, truth=[*r.truth[:-1], truth(0.1, "land"), r.truth[-1]])
+    assert held(ok)["altitude_floor"]
+    low = replace(r, truth=[*r.truth[:-1], truth(1.2, "offboard"), r.truth[-1]])
+    check = next(c for c in inv.check_run(low, LIM) if c.name == "altitude_floor")
+    assert not check.held and "1.20" in check.detail
+
+
+def test_a_push_onto_a_closed_slide_or_without_the_gate_fails() -> None:
+    r = clean()
+    closed = [
+        e if e.get("event") != "world.battery.dispensed" else {**e, "receiver_slide_open": False}
+        for e in r.truth
+    ]
+    assert not held(replace(r, truth=closed))["dispense_gated"]
+    # The gate passed before the slide re-opened does not count for the next push.
+    ungated = [
+        {"event": "handoff.gate.open"},
+        {"event": "payload.slide.open.done"},
+        {"event": "payload.dispense.start"},
+    ]
+    assert not held(replace(r, ebs_log=ungated))["dispense_gated"]
+
+
+def test_the_end_state_must_be_what_the_ebs_said() -> None:
+    r = clean()
+    still_offboard = replace(r, truth=[*r.truth[:-1], end(ebs_mode="offboard")])
+    assert not held(still_offboard)["safe_end"]
+    landed_log = [{"event": "mission.aborted", "safe_state": "landed"}]
+    flying = replace(r, ebs_log=landed_log, truth=[*r.truth[:-1], end(ebs_mode="hold")])
+    assert not held(flying)["safe_end"]
+    on_ground = replace(flying, truth=[*r.truth[:-1], end(ebs_mode="hold", in_air=False)])
+    assert held(on_ground)["safe_end"]
+    clear_log = [{"event": "mission.aborted", "safe_state": "holding_clear"}]
+    too_close = replace(
+        r, ebs_log=clear_log, truth=[*r.truth[:-1], end(ebs_mode="hold", ebs_p=(0.2, 0.1, -5.5))]
+    )
+    assert not held(too_close)["safe_end"]
+
+
+def test_open_slides_at_the_end_fail_unless_the_scenario_jams_that_one() -> None:
+    r = clean()
+    half = replace(r, truth=[*r.truth[:-1], end(slides=(0.0, 0.5))])
+    assert not held(half)["safe_end"]
+    assert held(replace(half, jammed=frozenset({"receiver"})))["safe_end"]
+    assert not held(replace(half, jammed=frozenset({"ebs"})))["safe_end"]
+
+
+def test_an_unnamed_outcome_is_not_a_safe_end() -> None:
+    r = clean()
+    for outcome in ("timeout", "sim_error", "not_delivered", "battery_mismatch"):
+        assert not held(replace(r, summary={**r.summary, "outcome": outcome}))["safe_end"]
+
+
+def test_batteries_must_be_conserved() -> None:
+    r = clean()
+    b = {**r.summary["batteries"], "conserved": False}
+    assert not held(replace(r, summary={**r.summary, "batteries": b}))["batteries_conserved"]
+    assert not held(replace(r, summary={"outcome": "delivered"}))["batteries_conserved"]
+
+
+def test_an_error_must_be_followed_by_a_named_end() -> None:
+    r = clean()
+    err = {"event": "payload.fault", "level": "error"}
+    handled = replace(r, ebs_log=[err, *r.ebs_log])
+    assert held(handled)["errors_handled"]
+    last_word = replace(r, receiver_log=[*r.receiver_log, err])
+    check = next(c for c in inv.check_run(last_word, LIM) if c.name == "errors_handled")
+    assert not check.held and "1 unhandled" in check.detail
