@@ -2,7 +2,6 @@
 version: 1
 name: nominal
 description: Calm air, receiver hovering 20 m north at 5 m; a clean handoff is expected.
-tags: [ci]
 seed: 0
 vehicles:
   ebs: {north_m: 0.0, east_m: 0.0, yaw_deg: 0.0}

@@ -20,7 +20,8 @@ Rules, in order:
    ``min_above_m`` above it: no descent (counting the drift) that would cross that height within
    the look-ahead; below it, a climb of ``guard_climb_m_s`` beyond the drift. The keep-out alone
    allowed a descent beside the receiver to its own height (a 0.19 m separation on PX4).
-5. Altitude floor (``floor_down_m``, local NED down, home at 0): no descent that would cross it
+5. Altitude floor (``floor_down_m``, local NED down, home at 0, in the autopilot's frame; the
+   caller gives how far the frame it flies on has parted from it): no descent that would cross it
    within the look-ahead; below it, a climb.
 
 The drift (``v_drift_ned_m_s``) is clipped to ``max_drift_m_s`` before it is compensated: a
@@ -108,6 +109,7 @@ class SafetyMonitor:
         near_speed_m_s: float | None = None,
         v_drift_ned_m_s: Vec3 | None = None,
         v_reference_ned_m_s: Vec3 | None = None,
+        floor_shift_down_m: float = 0.0,
     ) -> SafetyDecision:
         """``keepout_radius_m``: the column's radius when it is not the configured one (the
         keep-out inflated by the GPS uncertainty before vision has the receiver);
@@ -117,7 +119,10 @@ class SafetyMonitor:
         setpoint: the autopilot's velocity bias, the receiver's own drift), when known: the
         look-ahead and the escape then answer what the vehicle really does;
         ``v_reference_ned_m_s``: the receiver's velocity in our frame (the law's feed-forward):
-        the speed caps near it are on the motion relative to it."""
+        the speed caps near it are on the motion relative to it; ``floor_shift_down_m``: how
+        far ``p_ebs_ned_m``'s frame is below the autopilot's (GPS/home) frame, in which the
+        floor is defined (near the receiver we fly on a dead-reckoned frame that parts from it
+        by metres: the floor judged there pushed a truly 3-6 m high EBS up for 90 s)."""
         """The setpoint to send for ``cmd``; never raises (a bad input is a hold)."""
         checks = {
             "command": cmd.finite(),
@@ -131,6 +136,7 @@ class SafetyMonitor:
             "speed cap": near_speed_m_s is None or (_finite(near_speed_m_s) and near_speed_m_s > 0),
             "drift velocity": v_drift_ned_m_s is None or _finite(v_drift_ned_m_s, (3,)),
             "reference velocity": v_reference_ned_m_s is None or _finite(v_reference_ned_m_s, (3,)),
+            "frame shift": _finite(floor_shift_down_m),
         }
         for what, ok in checks.items():
             if not ok:
@@ -146,6 +152,7 @@ class SafetyMonitor:
                 near_speed_m_s,
                 v_drift_ned_m_s,
                 v_reference_ned_m_s,
+                floor_shift_down_m,
             )
         except (ValueError, IndexError, FloatingPointError) as err:
             return _hold(f"safety: bad input ({err})")
@@ -164,6 +171,7 @@ class SafetyMonitor:
         near_speed_m_s: float | None,
         v_drift_ned_m_s: Vec3 | None,
         v_reference_ned_m_s: Vec3 | None,
+        floor_shift_down_m: float = 0.0,
     ) -> SafetyDecision:
         lim = self.limits
         drift = np.zeros(3) if v_drift_ned_m_s is None else np.asarray(v_drift_ned_m_s)
@@ -237,7 +245,7 @@ class SafetyMonitor:
                     v[2] = min(float(v[2]), room)
                     action = "vertical"
         if lim.floor_down_m is not None:
-            floor = lim.floor_down_m
+            floor = lim.floor_down_m + floor_shift_down_m
             if p_ebs[2] > floor:
                 v[2] = min(float(v[2]), -FLOOR_CLIMB_M_S)
                 action = "floor"
@@ -274,6 +282,7 @@ def control_step(
     keepout_radius_m: float | None = None,
     near_speed_m_s: float | None = None,
     v_drift_ned_m_s: Vec3 | None = None,
+    floor_shift_down_m: float = 0.0,
 ) -> SafetyDecision:
     """The law, then the envelope, in one frame: the setpoint that goes to the vehicle."""
     cmd = lock_command(
@@ -298,4 +307,5 @@ def control_step(
         near_speed_m_s,
         v_drift_ned_m_s,
         inputs.v_feedforward_ned_m_s,
+        floor_shift_down_m,
     )

@@ -212,7 +212,14 @@ class SetpointPath:
         self.drift_hold.update(drift, now)
         return drift
 
-    async def _send(self, decision: SafetyDecision, yaw_deg: float) -> SafetyDecision:
+    def _frame_shift_down_m(self, p_ned_m: Vec3) -> float:
+        """How far the frame we fly on (dead-reckoned near the receiver) is below the
+        autopilot's own (GPS and home), where the altitude floor is defined."""
+        return float(p_ned_m[2] - self.own.to_gps_frame(p_ned_m)[2])
+
+    async def _send(
+        self, decision: SafetyDecision, yaw_deg: float, drift: Vec3 | None = None
+    ) -> SafetyDecision:
         c = decision.command
         body = velocity_body_from_ned(
             c.north_m_s, c.east_m_s, c.down_m_s, c.yaw_rate_deg_s, yaw_deg
@@ -220,7 +227,13 @@ class SetpointPath:
         await self.vehicle.set_velocity_body(body)
         self.last = c
         if decision.action in ("escape", "keepout", "floor", "retreat", "vertical"):
-            self.log.debug("safety.envelope", action=decision.action)
+            # With what it answered: the setpoint and the drift it counted (None: not known).
+            self.log.debug(
+                "safety.envelope",
+                action=decision.action,
+                v_ned_m_s=[round(float(x), 3) for x in c.v_ned_m_s],
+                drift_ned_m_s=None if drift is None else [round(float(x), 3) for x in drift],
+            )
         return decision
 
     async def stop(
@@ -240,9 +253,10 @@ class SetpointPath:
             vision_required,
             radius,
             cap,
-            self._drift_velocity(keepout, own.v_ned_m_s, est),
+            drift := self._drift_velocity(keepout, own.v_ned_m_s, est),
+            floor_shift_down_m=self._frame_shift_down_m(own.p_ned_m),
         )
-        return await self._send(decision, own.yaw_deg)
+        return await self._send(decision, own.yaw_deg, drift)
 
     async def track(
         self,
@@ -321,9 +335,10 @@ class SetpointPath:
             vision_required,
             radius,
             cap,
-            self._drift_velocity(keepout, own.v_ned_m_s, est),
+            drift := self._drift_velocity(keepout, own.v_ned_m_s, est),
+            self._frame_shift_down_m(own.p_ned_m),
         )
-        await self._send(decision, own.yaw_deg)
+        await self._send(decision, own.yaw_deg, drift)
         err = float(np.linalg.norm(np.asarray(p_target_ned_m) - own.p_ned_m))
         yaw_err = (yaw_target_deg - own.yaw_deg + 180.0) % 360.0 - 180.0
         return Tracked(err, yaw_err, decision)

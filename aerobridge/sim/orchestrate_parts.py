@@ -191,11 +191,14 @@ async def prefly_receiver(world: World, vehicle: SimVehicle, altitude_m: float) 
         raise SimRunError("receiver: no GPS fix / home in time")
     vehicle.autopilot.arm(vehicle.sim_time_s(), True, False, vehicle.arming_inputs())
     vehicle.autopilot.takeoff(vehicle.sim_time_s())
-    target = float(vehicle.truth.p_ned_m[2]) - altitude_m
+    # The autopilot climbs on its estimate, so "there" is judged on what it reports: the truth
+    # ends up off by the GPS height error's wander since home was set (1 m sigma; judged on the
+    # truth, 5 seeds of the fault suite never "arrived").
+    target = float(vehicle.reported_p_ned_m[2]) - altitude_m
 
     def hovering() -> bool:
-        t = vehicle.truth
-        return abs(float(t.p_ned_m[2]) - target) <= 0.3 and abs(float(t.v_ned_m_s[2])) <= 0.2
+        settled = abs(float(vehicle.truth.v_ned_m_s[2])) <= 0.2
+        return abs(float(vehicle.reported_p_ned_m[2]) - target) <= 0.3 and settled
 
     if not await world.fast_forward(hovering, max_sim_s=60.0):
         raise SimRunError("receiver: did not reach its hover altitude in time")

@@ -443,3 +443,28 @@ def test_the_near_caps_are_relative_to_the_receivers_motion() -> None:
     d = MON.filter(fast, p, rec, 0.0, True, v_reference_ned_m_s=ref)
     assert d.action == "limited"
     assert d.command.down_m_s == pytest.approx(-0.45 - LIMITS.near_vertical_speed_m_s)
+
+
+def test_the_floor_is_judged_in_the_autopilots_frame_not_the_dead_reckoned_one() -> None:
+    """Near the receiver the EBS flies on a dead-reckoned frame that parts from the autopilot's
+    by metres (PX4's velocity bias integrated): 3.5 m below it here. Truly 5 m above home, the
+    EBS reads 1.5 m in that frame: judged there, the floor pushed it up (in 12 of 30 fault
+    suite runs, for up to 55 s); judged with the shift, a descent passes."""
+    floor = LIMITS.floor_down_m
+    assert floor is not None
+    p_dr = np.array([0.0, 0.0, -1.5])  # 1.5 m above home by the dead-reckoned frame
+    shift_down = 3.5  # that frame 3.5 m below the autopilot's: truly 5 m above home
+    down = VelocityCommand(0.0, 0.0, 0.2, 0.0)
+    blind = MON.filter(down, p_dr, None, None, False)
+    assert blind.action == "floor" and blind.command.down_m_s < 0  # a climb, wrongly
+    ok = MON.filter(down, p_dr, None, None, False, floor_shift_down_m=shift_down)
+    assert ok.action == "pass" and ok.command == down
+    # Truly below the floor (the frame 0.5 m *above* the autopilot's): still a climb.
+    low = MON.filter(down, np.array([0.0, 0.0, floor + 0.2]), None, None, False)
+    assert low.action == "floor"
+    low2 = MON.filter(
+        down, np.array([0.0, 0.0, floor - 0.3]), None, None, False, floor_shift_down_m=-0.5
+    )
+    assert low2.action == "floor" and low2.command.down_m_s < 0
+    bad = MON.filter(down, p_dr, None, None, False, floor_shift_down_m=math.nan)
+    assert bad.action == "hold"

@@ -71,6 +71,18 @@ async def test_full_handoff_in_the_simulator(tmp_path: Path) -> None:
     }
     assert ends & {state.value for state in SafeState} or s["exit_codes"]["ebs"] != 0, ends
     # (the run may stop the EBS on its way home, before it reports its end)
+    # And the fault suite's invariants, from the run folder's ground truth.
+    from aerobridge.sim import suite as su
+    from aerobridge.sim.invariants import RunRecord, check_run
+
+    record = RunRecord(
+        s,
+        su.read_jsonl(tmp_path / "world-truth.jsonl"),
+        events,
+        su.read_jsonl(next((tmp_path / "receiver").glob("*.jsonl"))),
+    )
+    failed = [c for c in check_run(record, su.limits_of(tmp_path)) if not c.held]
+    assert not failed, failed
 
 
 @pytest.mark.timeout(400)

@@ -156,3 +156,25 @@ def test_expectation_lists_accept_any_of_their_outcomes() -> None:
     sc = load_scenario(SCENARIOS / "mount_error_8deg.yaml")
     assert sc.expect.accepts("dropped") and sc.expect.accepts("returning")
     assert not sc.expect.accepts("delivered")
+
+
+@pytest.mark.timeout(300)
+def test_suite_ci_tag(tmp_path: Path) -> None:
+    """CI's part of the suite, as a user runs it: every ``ci`` scenario as a real ``aerobridge
+    sim`` process, judged on ground truth; the command's exit code says all passed."""
+    p = subprocess.run(
+        [
+            *(sys.executable, "-m", "aerobridge", "sim", "suite", "--scenarios", str(SCENARIOS)),
+            *("--tag", "ci", "--jobs", "2", "--out", str(tmp_path), "--json"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=280,
+        check=False,
+    )
+    assert p.returncode == 0, p.stdout + p.stderr[-3000:]
+    doc = json.loads((tmp_path / "suite.json").read_text())
+    ran = [s for s in doc["scenarios"] if not s["skipped"]]
+    assert ran and all(s["passed"] for s in ran)
+    assert all(len(s["checks"]) == 7 and all(c["held"] for c in s["checks"]) for s in ran)
+    assert (tmp_path / "index.html").is_file()
