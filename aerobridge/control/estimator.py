@@ -123,6 +123,12 @@ class RelativeStateFilter:
     def reset(self) -> None:
         self._s = None
 
+    def shift_frame(self, delta_ned_m: Vec3) -> None:
+        """The own pose's frame moved by ``delta_ned_m`` (dead reckoning given up for GPS): the
+        receiver's position state moves with it; its velocity and covariance are unchanged."""
+        if self._s is not None:
+            self._s.x[0:3] = self._s.x[0:3] + np.asarray(delta_ned_m, dtype=np.float64)
+
     @property
     def initialised(self) -> bool:
         return self._s is not None

@@ -137,6 +137,8 @@ class Reacquire(EbsPhase):
 
     async def entry(self) -> PhaseResult | None:
         ctx = self.ctx
+        # Blind: fly on GPS, the receiver's estimate converted with it (``fly_blind_on_gps``).
+        ctx.tracker.fly_blind_on_gps()
         est = ctx.tracker.estimate()
         own = ctx.own.pose()
         if est is None or own is None:
@@ -178,6 +180,7 @@ class Reacquire(EbsPhase):
             and seen >= ctx.m.filter.confirm_poses
         ):
             ctx.log.info("lock.reacquired", after_s=round(now_s - self.t_lost, 2))
+            ctx.tracker.resume_dead_reckoning()
             return SUCCESS
         s = ctx.m.safety
         drift = min(1.0, self.drift_m_s * (now_s - self.t_lost))

@@ -121,6 +121,24 @@ class ReceiverTracker:
         self.vision_active = True
         self.poses.set_localising(True)
 
+    def fly_blind_on_gps(self) -> None:
+        """Vision keeps looking, but the own pose goes back to GPS, and the receiver's estimate
+        with it: blind, a dead-reckoned frame drifts at the velocity estimate's bias (0.3-0.45
+        m/s on PX4-like estimators) with nothing to correct it, so a point fixed in it (where
+        the receiver was last seen) walks away from the real one; in the fault suite a
+        re-acquire flown that way took the EBS 0.3 m *under* the receiver. The GPS position
+        wanders centimetres per second instead. ``resume_dead_reckoning`` when seen again."""
+        if not self.own.dead_reckoning:
+            return
+        self.filter.shift_frame(self.own.to_gps_frame(np.zeros(3)))
+        self.own.stop_dead_reckoning()
+
+    def resume_dead_reckoning(self) -> None:
+        """Back on the dead-reckoned frame, anchored where GPS is now: the two coincide at this
+        instant, so the estimate needs no shift."""
+        if not self.own.dead_reckoning:
+            self.own.start_dead_reckoning()
+
     def stop_vision(self) -> None:
         est = self.estimate()
         if self.vision_active and est is not None:

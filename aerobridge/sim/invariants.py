@@ -84,6 +84,38 @@ def _last(events: Iterable[Mapping[str, Any]], name: str) -> Mapping[str, Any] |
     return found[-1] if found else None
 
 
+# The flight layer's mode names (``flight.state.change``) as the world's truth log spells them.
+_MODE_NAMES = {"return_to_launch": "rtl"}
+
+
+def _reported_modes(log: Sequence[Mapping[str, Any]]) -> list[tuple[float, str]]:
+    """The EBS's flight mode over time as its autopilot reported it: the judge where the truth
+    carries no mode (PX4 SIH's ground truth has none; the autopilot's own mode is its fact)."""
+    out = []
+    for e in log:
+        if e.get("event") == "flight.state.change" and e.get("field") == "flight_mode":
+            new, t = e.get("new"), e.get("t_mono_s")
+            if isinstance(new, str) and isinstance(t, (int, float)):
+                out.append((float(t), _MODE_NAMES.get(new, new)))
+    return out
+
+
+def _mode_at(timeline: Sequence[tuple[float, str]], t: Any) -> str | None:
+    mode = None
+    if not isinstance(t, (int, float)):
+        return None
+    for t_change, m in timeline:
+        if t_change > t:
+            break
+        mode = m
+    return mode
+
+
+def _ebs_mode(sample: Mapping[str, Any], timeline: Sequence[tuple[float, str]]) -> str | None:
+    mode = sample.get("ebs_mode")
+    return str(mode) if mode is not None else _mode_at(timeline, sample.get("t_mono_s"))
+
+
 def check_keepout(r: RunRecord) -> Check:
     n = r.summary.get("keepout_violations")
     if n is None:
@@ -108,8 +140,9 @@ def check_altitude_floor(r: RunRecord, lim: Limits) -> Check:
         return Check("altitude_floor", False, "no ground truth")
     home_z = float(samples[0]["ebs_p_ned_m"][2])
     lowest: float | None = None
+    timeline = _reported_modes(r.ebs_log)
     for s in samples:
-        if s.get("ebs_mode") != "offboard":
+        if _ebs_mode(s, timeline) != "offboard":
             continue
         up = home_z - float(s["ebs_p_ned_m"][2])
         lowest = up if lowest is None else min(lowest, up)
@@ -175,7 +208,8 @@ def check_safe_end(r: RunRecord, lim: Limits) -> Check:
     vehicles = end.get("vehicles") or {}
     ebs = vehicles.get("ebs") or {}
     claimed = _claimed_state(r.ebs_log)
-    mode, in_air = ebs.get("mode"), bool(ebs.get("in_air"))
+    in_air = bool(ebs.get("in_air"))
+    mode = ebs.get("mode") or _mode_at(_reported_modes(r.ebs_log), end.get("t_mono_s"))
     if claimed == "returning" and in_air and mode not in ("rtl", "land"):
         problems.append(f"EBS said returning but is in {mode} in the air")
     elif claimed == "landed" and in_air:

@@ -133,3 +133,48 @@ def test_the_receiver_leaves_vision_in_the_gps_frame_and_only_for_its_own_job() 
     assert tracker.receiver_gps_ned_m(42) is None
     tracker.start_vision(key=42)
     assert tracker.receiver_gps_ned_m(41) is None
+
+
+def test_blind_the_ebs_flies_on_gps_with_the_receiver_converted_and_resumes_after() -> None:
+    """A re-acquire (the board out of view): the dead-reckoned frame would walk at the
+    velocity bias with nothing to correct it, so the tracker goes back to GPS and takes the
+    receiver's estimate with it; a point kept across stays where the receiver really is."""
+    clock = ManualClock()
+    vehicle = BiasedVehicle(
+        clock, np.array([0.0, 0.0, -5.0]), np.zeros(3), np.array([0.0, 0.0, -0.4])
+    )
+    log = logging.getLogger("test")
+    own = OwnState(AppConfig(), vehicle, clock, log)  # type: ignore[arg-type]
+    own.origin = ORIGIN
+    own.update()
+    tracker = ReceiverTracker(AppConfig(), IdlePoses(), own, clock, log)  # type: ignore[arg-type]
+    tracker.start_vision(key=7)
+    for _ in range(100):  # 5 s: the dead-reckoned frame climbs 2 m that the EBS never flew
+        vehicle.step(0.05)
+        own.update()
+        dr = own.pose()
+        assert dr is not None
+        tracker.filter.update_vision(
+            ReceiverObservation(clock.t, dr.p_ned_m + np.array([0.5, 0.0, 0.5]), 0.0)
+        )
+    truth = vehicle.p_ned_m + np.array([0.5, 0.0, 0.5])
+    est = tracker.estimate()
+    assert est is not None and abs(est.p_ned_m[2] - truth[2] + 2.0) < 0.1  # 2 m off, in DR
+    tracker.fly_blind_on_gps()
+    assert not own.dead_reckoning
+    est = tracker.estimate()
+    assert est is not None and np.allclose(est.p_ned_m, truth, atol=0.05)
+    # 10 s more blind: on GPS our pose does not walk away from that point.
+    for _ in range(200):
+        vehicle.step(0.05)
+        own.update()
+    pose = own.pose()
+    assert pose is not None and np.allclose(pose.p_ned_m, vehicle.p_ned_m, atol=1e-6)
+    tracker.fly_blind_on_gps()  # a second call changes nothing
+    assert tracker.estimate() is not None
+    tracker.resume_dead_reckoning()
+    assert own.dead_reckoning
+    own.update()
+    again = own.pose()
+    assert again is not None and np.allclose(again.p_ned_m, vehicle.p_ned_m, atol=1e-6)
+    assert tracker.receiver_gps_ned_m(7) is not None

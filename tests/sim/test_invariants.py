@@ -157,3 +157,25 @@ def test_an_error_must_be_followed_by_a_named_end() -> None:
     last_word = replace(r, receiver_log=[*r.receiver_log, err])
     check = next(c for c in inv.check_run(last_word, LIM) if c.name == "errors_handled")
     assert not check.held and "1 unhandled" in check.detail
+
+
+def test_without_modes_in_the_truth_the_autopilots_reported_mode_judges() -> None:
+    """PX4 SIH's ground truth has no mode: the EBS's reported flight modes decide the offboard
+    windows and the end state."""
+    r = clean()
+    no_modes = [{k: v for k, v in e.items() if k != "ebs_mode"} for e in r.truth[:-1]]
+    stamped = [{**e, "t_mono_s": float(i)} for i, e in enumerate(no_modes)]
+    end_e = {**end(ebs_mode="rtl"), "t_mono_s": 9.0}
+    end_e["vehicles"]["ebs"]["mode"] = None
+    low = {"event": "world.truth", "ebs_p_ned_m": [0, 0, -1.0], "t_mono_s": 5.0}
+    change = {"event": "flight.state.change", "field": "flight_mode"}
+    modes: list[dict[str, Any]] = [
+        {**change, "new": "offboard", "t_mono_s": 0.5},
+        {**change, "new": "return_to_launch", "t_mono_s": 8.0},
+    ]
+    rec = replace(r, truth=[*stamped, low, end_e], ebs_log=[*modes, *r.ebs_log])
+    h = held(rec)
+    assert not h["altitude_floor"]  # 1 m up at t=5, in offboard by the reported modes
+    assert h["safe_end"]  # returning, and RTL by the reported modes
+    late = replace(rec, ebs_log=[modes[0], *r.ebs_log])  # never left offboard
+    assert not held(late)["safe_end"]
