@@ -448,8 +448,8 @@ def test_the_near_caps_are_relative_to_the_receivers_motion() -> None:
 def test_the_floor_is_judged_in_the_autopilots_frame_not_the_dead_reckoned_one() -> None:
     """Near the receiver the EBS flies on a dead-reckoned frame that parts from the autopilot's
     by metres (PX4's velocity bias integrated): 3.5 m below it here. Truly 5 m above home, the
-    EBS reads 1.5 m in that frame: judged there, the floor pushed it up (in 12 of 30 fault
-    suite runs, for up to 55 s); judged with the shift, a descent passes."""
+    EBS reads 1.5 m in that frame: judged there, the floor pushed it up (in 11 of 30 fault
+    suite runs, 1102 control steps over 90 s in one); judged with the shift, a descent passes."""
     floor = LIMITS.floor_down_m
     assert floor is not None
     p_dr = np.array([0.0, 0.0, -1.5])  # 1.5 m above home by the dead-reckoned frame

@@ -100,27 +100,33 @@ class IdlePoses:
         self.on = on
 
 
-def test_the_receiver_leaves_vision_in_the_gps_frame_and_only_for_its_own_job() -> None:
+def _tracked_hover(
+    bias_ned_m_s: list[float], key: int
+) -> tuple[ManualClock, BiasedVehicle, OwnState, ReceiverTracker, np.ndarray]:
+    """5 s hovering on a biased velocity estimate with vision on, the receiver seen 0.5 m north
+    and below us in the frame we fly on; returns the receiver's true position too."""
     clock = ManualClock()
-    vehicle = BiasedVehicle(
-        clock, np.array([0.0, 0.0, -5.0]), np.zeros(3), np.array([0.0, 0.3, 0.0])
-    )
+    vehicle = BiasedVehicle(clock, np.array([0.0, 0.0, -5.0]), np.zeros(3), np.array(bias_ned_m_s))
     log = logging.getLogger("test")
     own = OwnState(AppConfig(), vehicle, clock, log)  # type: ignore[arg-type]
     own.origin = ORIGIN
     own.update()
     tracker = ReceiverTracker(AppConfig(), IdlePoses(), own, clock, log)  # type: ignore[arg-type]
-    tracker.start_vision(key=41)
-    for _ in range(100):  # 5 s: the dead-reckoned frame drifts 1.5 m east
+    tracker.start_vision(key=key)
+    for _ in range(100):
         vehicle.step(0.05)
         own.update()
         dr = own.pose()
         assert dr is not None
-        # The receiver seen 0.5 m north of us, in the frame we fly on.
         tracker.filter.update_vision(
             ReceiverObservation(clock.t, dr.p_ned_m + np.array([0.5, 0.0, 0.5]), 0.0)
         )
-    truth = vehicle.p_ned_m + np.array([0.5, 0.0, 0.5])
+    return clock, vehicle, own, tracker, vehicle.p_ned_m + np.array([0.5, 0.0, 0.5])
+
+
+def test_the_receiver_leaves_vision_in_the_gps_frame_and_only_for_its_own_job() -> None:
+    # 5 s: the dead-reckoned frame drifts 1.5 m east.
+    _, _, _, tracker, truth = _tracked_hover([0.0, 0.3, 0.0], key=41)
     live = tracker.receiver_gps_ned_m(41)
     assert live is not None and np.allclose(live, truth, atol=0.05)
     tracker.stop_vision()
@@ -139,25 +145,8 @@ def test_blind_the_ebs_flies_on_gps_with_the_receiver_converted_and_resumes_afte
     """A re-acquire (the board out of view): the dead-reckoned frame would walk at the
     velocity bias with nothing to correct it, so the tracker goes back to GPS and takes the
     receiver's estimate with it; a point kept across stays where the receiver really is."""
-    clock = ManualClock()
-    vehicle = BiasedVehicle(
-        clock, np.array([0.0, 0.0, -5.0]), np.zeros(3), np.array([0.0, 0.0, -0.4])
-    )
-    log = logging.getLogger("test")
-    own = OwnState(AppConfig(), vehicle, clock, log)  # type: ignore[arg-type]
-    own.origin = ORIGIN
-    own.update()
-    tracker = ReceiverTracker(AppConfig(), IdlePoses(), own, clock, log)  # type: ignore[arg-type]
-    tracker.start_vision(key=7)
-    for _ in range(100):  # 5 s: the dead-reckoned frame climbs 2 m that the EBS never flew
-        vehicle.step(0.05)
-        own.update()
-        dr = own.pose()
-        assert dr is not None
-        tracker.filter.update_vision(
-            ReceiverObservation(clock.t, dr.p_ned_m + np.array([0.5, 0.0, 0.5]), 0.0)
-        )
-    truth = vehicle.p_ned_m + np.array([0.5, 0.0, 0.5])
+    # 5 s: the dead-reckoned frame climbs 2 m that the EBS never flew.
+    _, vehicle, own, tracker, truth = _tracked_hover([0.0, 0.0, -0.4], key=7)
     est = tracker.estimate()
     assert est is not None and abs(est.p_ned_m[2] - truth[2] + 2.0) < 0.1  # 2 m off, in DR
     tracker.fly_blind_on_gps()
