@@ -212,10 +212,10 @@ class SetpointPath:
         self.drift_hold.update(drift, now)
         return drift
 
-    def _frame_shift_down_m(self, p_ned_m: Vec3) -> float:
+    def _frame_shift_down_m(self) -> float:
         """How far the frame we fly on (dead-reckoned near the receiver) is below the
         autopilot's own (GPS and home), where the altitude floor is defined."""
-        return float(p_ned_m[2] - self.own.to_gps_frame(p_ned_m)[2])
+        return -float(self.own.frame_shift_ned_m[2])
 
     async def _send(
         self, decision: SafetyDecision, yaw_deg: float, drift: Vec3 | None = None
@@ -254,7 +254,7 @@ class SetpointPath:
             radius,
             cap,
             drift := self._drift_velocity(keepout, own.v_ned_m_s, est),
-            floor_shift_down_m=self._frame_shift_down_m(own.p_ned_m),
+            floor_shift_down_m=self._frame_shift_down_m(),
         )
         return await self._send(decision, own.yaw_deg, drift)
 
@@ -336,7 +336,7 @@ class SetpointPath:
             radius,
             cap,
             drift := self._drift_velocity(keepout, own.v_ned_m_s, est),
-            self._frame_shift_down_m(own.p_ned_m),
+            self._frame_shift_down_m(),
         )
         await self._send(decision, own.yaw_deg, drift)
         err = float(np.linalg.norm(np.asarray(p_target_ned_m) - own.p_ned_m))

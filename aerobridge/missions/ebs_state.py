@@ -112,6 +112,11 @@ class OwnState:
         only converted."""
         return np.asarray(p_ned_m, dtype=np.float64) + self._dr_shift
 
+    @property
+    def frame_shift_ned_m(self) -> Vec3:
+        """The GPS frame minus the frame the mission flies on now (zero out of dead reckoning)."""
+        return self._dr_shift.copy()
+
     def update(self) -> None:
         """Once per control tick: the newest telemetry into the history."""
         gps = self.gps_pose()

@@ -130,7 +130,7 @@ class ReceiverTracker:
         wanders centimetres per second instead. ``resume_dead_reckoning`` when seen again."""
         if not self.own.dead_reckoning:
             return
-        self.filter.shift_frame(self.own.to_gps_frame(np.zeros(3)))
+        self.filter.shift_frame(self.own.frame_shift_ned_m)
         self.own.stop_dead_reckoning()
 
     def resume_dead_reckoning(self) -> None:

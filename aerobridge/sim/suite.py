@@ -10,13 +10,13 @@ only the built-in world injects) is skipped on ``--autopilot px4`` with that rea
 from __future__ import annotations
 
 import fnmatch
-import json
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from aerobridge.log import read_flight_log
 from aerobridge.sim import campaign as cp
 from aerobridge.sim import invariants as inv
 from aerobridge.sim.scenario import PayloadFault, Scenario, ScenarioError, load_scenario
@@ -103,19 +103,9 @@ def jammed_sides(sc: Scenario) -> frozenset[str]:
 
 
 def read_jsonl(path: Path) -> list[dict[str, Any]]:
-    """A JSON-lines log; a line cut short by a killed process is skipped, not fatal."""
-    out: list[dict[str, Any]] = []
-    if not path.is_file():
-        return out
-    with path.open(encoding="utf-8", errors="replace") as fh:
-        for line in fh:
-            try:
-                e = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            if isinstance(e, dict):
-                out.append(e)
-    return out
+    """A run folder's JSON-lines log (``log.read_flight_log``: a torn line is skipped); a log
+    the run never wrote is empty."""
+    return list(read_flight_log(path)) if path.is_file() else []
 
 
 def _app_log(run_dir: Path, role: str) -> list[dict[str, Any]]:

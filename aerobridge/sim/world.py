@@ -143,6 +143,12 @@ def _jsonable(obj: object) -> Any:
     return str(obj)
 
 
+def _mode_name(truth: object) -> str | None:
+    """A vehicle's true flight mode as the truth log spells it (None: the truth has none)."""
+    mode = getattr(truth, "mode", None)
+    return None if mode is None else str(getattr(mode, "name", mode)).lower()
+
+
 def _r3(v: Vec3) -> list[float]:
     return [round(float(x), 4) for x in v]
 
@@ -377,9 +383,9 @@ class World:
         for name, pose in s.poses.items():
             fields[f"{name}_p_ned_m"] = _r3(pose.p_ned_m)
             fields[f"{name}_yaw_deg"] = round(pose.yaw_deg, 3)
-            mode = getattr(self.vehicles[name].truth, "mode", None)
+            mode = _mode_name(self.vehicles[name].truth)
             if mode is not None:
-                fields[f"{name}_mode"] = getattr(mode, "name", str(mode)).lower()
+                fields[f"{name}_mode"] = mode
         fields.update(
             separation_m=s.separation_m,
             horizontal_m=s.horizontal_m,
@@ -401,10 +407,9 @@ class World:
         out: dict[str, dict[str, Any]] = {}
         poses = self.poses()
         for name, v in self.vehicles.items():
-            mode = getattr(v.truth, "mode", None)
             pose = poses.get(name)
             out[name] = {
-                "mode": None if mode is None else getattr(mode, "name", str(mode)).lower(),
+                "mode": _mode_name(v.truth),
                 "in_air": bool(v.truth.in_air),
                 "p_ned_m": None if pose is None else _r3(pose.p_ned_m),
             }
