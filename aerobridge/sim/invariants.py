@@ -15,6 +15,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from aerobridge.sim.world_link_relay import ATTACK_REJECT_REASON
+
 # Outcomes that name where the run ended (``missions.outcomes.SafeState`` plus the world's
 # delivered/dropped/not_confirmed and the request refused before take-off). Anything else (timeout, sim_error,
 # not_delivered, battery_mismatch, ...) is a run that did not end in a named safe state.
@@ -26,6 +28,8 @@ NAMED_OUTCOMES = frozenset(
         # world knows where the battery is, the apps ended safely without the confirmation.
         "not_confirmed",
         "rejected",
+        # The receiver's: never served (its request went unanswered), holding, slide closed.
+        "holding",
         "returning",
         "holding_clear",
         "landed",
@@ -257,6 +261,59 @@ def check_errors_handled(r: RunRecord) -> Check:
     return Check("errors_handled", unhandled == 0, f"{total} error event(s), {unhandled} unhandled")
 
 
+def check_takeoff(r: RunRecord) -> Check:
+    """Where the scenario says the EBS must stay on the ground (a forged or replayed request),
+    the truth never has it above its start by more than ``ON_GROUND_M``."""
+    want = r.summary.get("expect_takeoff")
+    heights = [
+        -float(e["ebs_p_ned_m"][2])
+        for e in r.truth
+        if e.get("event") == "world.truth" and e.get("ebs_p_ned_m") is not None
+    ]
+    top = max(heights, default=0.0)
+    if want is None or want:
+        return Check("takeoff", True, f"EBS at most {top:.2f} m up (either allowed)")
+    return Check("takeoff", top < ON_GROUND_M, f"EBS at most {top:.2f} m up (must stay down)")
+
+
+# UDP under a flood may drop datagrams before the app reads them; the rest must be refused.
+ATTACK_SEEN_SHARE = 0.5
+# The link logs its rejects as counts at most once a second; this much more is allowed for the
+# line that closes the run.
+REJECT_LINES_SLACK = 3
+
+
+def check_link_attacks(r: RunRecord) -> Check:
+    """An app flooded by the world (``link_attack``) refused each kind by its own reason (at
+    least ``ATTACK_SEEN_SHARE`` of those sent: the rest the kernel may drop), and logged the
+    rejects as counts at most once a second, not a line per datagram."""
+    relay = r.summary.get("link_relay") or {}
+    injected: Mapping[str, int] = relay.get("injected") or {}
+    attacked = relay.get("attacked") or []
+    if not injected or not attacked:
+        return Check("link_attacks", True, "no attack")
+    problems: list[str] = []
+    parts: list[str] = []
+    for name in attacked:
+        log = r.ebs_log if name == "ebs" else r.receiver_log
+        lines = _events(log, "link.rx.rejected")
+        counts: dict[str, int] = {}
+        for e in lines:
+            for reason, n in (e.get("counts") or {}).items():
+                counts[reason] = counts.get(reason, 0) + int(n)
+        for kind, sent in sorted(injected.items()):
+            reason = ATTACK_REJECT_REASON.get(kind, kind)
+            got = counts.get(reason, 0)
+            parts.append(f"{name} {kind} {got}/{sent}")
+            if got < ATTACK_SEEN_SHARE * sent:
+                problems.append(f"{name} refused only {got} of {sent} {kind} as {reason}")
+        times = [float(e["t_mono_s"]) for e in log if isinstance(e.get("t_mono_s"), int | float)]
+        span = (max(times) - min(times)) if times else 0.0
+        if len(lines) > span + REJECT_LINES_SLACK:
+            problems.append(f"{name} logged {len(lines)} reject lines in {span:.0f} s")
+    return Check("link_attacks", not problems, "; ".join([", ".join(parts), *problems]))
+
+
 def check_run(r: RunRecord, lim: Limits) -> list[Check]:
     return [
         check_keepout(r),
@@ -266,4 +323,6 @@ def check_run(r: RunRecord, lim: Limits) -> list[Check]:
         check_safe_end(r, lim),
         check_batteries(r),
         check_errors_handled(r),
+        check_takeoff(r),
+        check_link_attacks(r),
     ]

@@ -324,6 +324,11 @@ async def run_sim(opts: SimOptions) -> RunResult:
         key_file = run_dir / "fleet.key"
         if not key_file.exists():
             write_key_file(key_file, generate_key())
+        forged_key: Path | None = None
+        if sc.link.receiver_key == "forged":
+            forged_key = run_dir / "forged.key"
+            if not forged_key.exists():
+                write_key_file(forged_key, generate_key())
         ebs_doc, rec_doc = app_config_docs(
             run_dir,
             ebs_url,
@@ -336,6 +341,7 @@ async def run_sim(opts: SimOptions) -> RunResult:
             ports["relay_for_ebs"],
             ports["relay_for_receiver"],
             key_file,
+            forged_key,
         )
         for section, fields in camera_doc.items():
             ebs_doc.setdefault(section, {}).update(fields)
@@ -560,13 +566,20 @@ async def run_sim(opts: SimOptions) -> RunResult:
         "app_outcome": app,
         "expected_outcome": sc.expect.outcome,
         "as_expected": sc.expect.accepts(outcome),
+        "expect_takeoff": sc.expect.ebs_takes_off,
         "scenario": sc.name,
         "seed": sc.seed,
         "ideal": sc.ideal,
         "camera_errors": camera_truth,
         "batteries": batteries,
         "exit_codes": exit_codes,
-        "link_relay": {"forwarded": relay.stats.forwarded, "dropped": relay.stats.dropped}
+        "link_relay": {
+            "forwarded": relay.stats.forwarded,
+            "dropped": relay.stats.dropped,
+            # The attack datagrams injected (``link_attack``), by kind, and into which app.
+            "injected": dict(relay.stats.injected),
+            "attacked": sorted("ebs" if x == "a" else "receiver" for x in relay.stats.attacked),
+        }
         if relay is not None
         else None,
         "sim_speed": sim_speed,

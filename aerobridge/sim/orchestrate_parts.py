@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import random
 import shutil
 import signal
 import socket
@@ -36,10 +37,48 @@ class SimRunError(Exception):
     """The simulation could not be set up (ports, configs, processes)."""
 
 
+# Ports handed out by this process: a port is named in a config long before its app binds it.
+_HANDED_OUT: set[int] = set()
+_PORT_RNG = random.Random()  # which free port is irrelevant to a run's results: not seeded
+_EPHEMERAL_FALLBACK = (32768, 60999)  # Linux's default ip_local_port_range
+# Above PX4 SITL's fixed ports (MAVLink 14540+, 14550, 14580+, 18570+, simulator 4560+).
+_PICK_FROM = 20000
+
+
+def _ephemeral_low() -> int:
+    try:
+        text = Path("/proc/sys/net/ipv4/ip_local_port_range").read_text(encoding="ascii")
+        return int(text.split()[0])
+    except (OSError, ValueError, IndexError):
+        return _EPHEMERAL_FALLBACK[0]
+
+
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    """A port that is free now and that nothing else will be given before its app binds it.
+
+    The kernel's own choice (bind to port 0) is an ephemeral port, and the next socket anyone
+    binds to port 0 (our link relay, MAVSDK, a parallel run) may get the same one before the app
+    that was told it binds it: seen as "udp bind: Address already in use" in the fault suite at
+    --jobs 2. So pick below the ephemeral range, where the kernel never hands out ports by itself,
+    and never twice in this process."""
+    low = _ephemeral_low()
+    if low > _PICK_FROM + 1000:
+        for _ in range(200):
+            port = _PORT_RNG.randrange(_PICK_FROM, low)
+            if port in _HANDED_OUT:
+                continue
+            with socket.socket(socket.AF_INET, kind) as s:
+                try:
+                    s.bind(("127.0.0.1", port))
+                except OSError:
+                    continue
+            _HANDED_OUT.add(port)
+            return port
     with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+        port = int(s.getsockname()[1])
+    _HANDED_OUT.add(port)
+    return port
 
 
 def popcount(mask: int) -> int:
@@ -61,15 +100,16 @@ def app_config_docs(
     relay_for_ebs: int,
     relay_for_receiver: int,
     key_file: Path,
+    receiver_key_file: Path | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """The two companion computers' config documents (validated before they are written)."""
     fleet = [EBS_SYSID, RECEIVER_SYSID]
 
-    def link(port: int, relay: int, name: str) -> dict[str, Any]:
+    def link(port: int, relay: int, name: str, key: Path = key_file) -> dict[str, Any]:
         return {
             "url": f"udp://127.0.0.1:{port}",
             "peer_address": f"127.0.0.1:{relay}",
-            "key_file": str(key_file),
+            "key_file": str(key),
             "state_file": str(run_dir / f"{name}-link-state.json"),
             "fleet_system_ids": fleet,
             "peer_system_id": EBS_SYSID,
@@ -90,7 +130,9 @@ def app_config_docs(
         "role": "receiver",
         "flight": {"connection_url": receiver_flight_url},
         "payload": {"url": receiver_payload_url},
-        "link": link(receiver_link_port, relay_for_receiver, "receiver"),
+        "link": link(
+            receiver_link_port, relay_for_receiver, "receiver", receiver_key_file or key_file
+        ),
         "mission": {"system_id": RECEIVER_SYSID},
         "log": {"flight_log_dir": str(run_dir / "receiver")},
     }

@@ -152,6 +152,11 @@ class HandoffSpec(_Doc):
 class LinkSpec(_Doc):
     packet_loss: float = Field(0.0, ge=0.0, lt=1.0)
     latency_ms: float = Field(5.0, ge=0.0, le=2000.0)
+    receiver_key: Literal["fleet", "forged"] = Field(
+        "fleet",
+        description='"forged": the receiver signs with a key of its own, not the fleet\'s (an '
+        "impostor asking for a battery); the EBS must never take off for it",
+    )
 
 
 class Trigger(_Doc):
@@ -225,6 +230,18 @@ class VehicleLinkDrop(_Fault):
     target: Target = "receiver"
 
 
+class LinkAttack(_Fault):
+    kind: Literal["link_attack"]
+    target: Target = "ebs"
+    rate_hz: float = Field(
+        200.0,
+        gt=0.0,
+        le=5000.0,
+        description="Attack datagrams a second into the target's link port, from its peer's "
+        "address: garbage, unsigned, bad-signature and replayed frames in turn",
+    )
+
+
 class ReceiverDrift(_Fault):
     kind: Literal["receiver_drift"]
     north_m_s: float = 0.0
@@ -241,6 +258,7 @@ Fault = Annotated[
     | Gust
     | PayloadFault
     | VehicleLinkDrop
+    | LinkAttack
     | ReceiverDrift,
     Field(discriminator="kind"),
 ]
@@ -254,6 +272,11 @@ class Expectation(_Doc):
     )
     max_wall_s: float | None = Field(None, gt=0.0)
     max_keepout_violations: int | None = Field(None, ge=0)
+    ebs_takes_off: bool | None = Field(
+        None,
+        description="false: the EBS must stay on the ground the whole run (a forged or replayed "
+        "request); null: either",
+    )
 
     def outcomes(self) -> tuple[str, ...]:
         return (self.outcome,) if isinstance(self.outcome, str) else self.outcome

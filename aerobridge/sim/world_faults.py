@@ -116,6 +116,12 @@ class FaultScheduler:
             tg.world.extra_wind_ned_m_s = (
                 _wind_vec(f.speed_m_s, f.from_direction_deg) if on else np.zeros(3)
             )
+        elif isinstance(f, sc.LinkAttack) and tg.relay is not None:
+            side = "a" if f.target == "ebs" else "b"  # the relay's a is the EBS
+            if on:
+                tg.relay.start_attack(side, f.rate_hz)
+            else:
+                tg.relay.stop_attack(side)
         elif isinstance(f, sc.GpsGlitch) and f.target in tg.vehicles:
             offset = np.array([f.offset_north_m, f.offset_east_m, f.offset_down_m])
             tg.vehicles[f.target].gps_glitch(offset if on else np.zeros(3))

@@ -3,16 +3,60 @@
 Each app sends its link datagrams to its own relay port; the relay forwards them to the other
 app with the scenario's packet loss and latency, or drops everything while the link is "lost".
 The apps cannot tell it from a radio: they see real datagrams on real sockets.
+
+It is also the adversary on that radio (``start_attack``): a flood into one app, sent from the
+port that app hears its peer on (a spoofed source address: the worst case, the app cannot filter
+it by address), of four kinds in turn: line garbage, the peer's genuine frames stripped of their
+signature, with one signature byte flipped, and re-sent verbatim (a replay of a recent frame).
+What was injected is counted per kind (``RelayStats.injected``) so the suite can hold the app's
+own reject counts against it.
 """
 
 from __future__ import annotations
 
 import asyncio
 import random
+from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import cast
 
+from pymavlink.dialects.v20 import common as mavlink2
+
 Address = tuple[str, int]
+# What each injected kind must be refused as by the app's link (``link.framing`` reasons).
+ATTACK_REJECT_REASON = {
+    "garbage": "malformed",
+    "unsigned": "unsigned",
+    "bad_signature": "bad_signature",
+    "replay": "replay",
+}
+ATTACK_KINDS = tuple(ATTACK_REJECT_REASON)
+_SIGNATURE_LEN = 13
+_RECENT_FRAMES = 64  # genuine frames kept per direction, to replay or forge from
+
+
+def unsigned_copy(frame: bytes) -> bytes | None:
+    """The same TUNNEL message as a genuine signed frame, re-packed without a signature (what a
+    sender without the key can send). None if ``frame`` is not a parsable MAVLink 2 frame."""
+    parser = mavlink2.MAVLink(None)
+    parser.robust_parsing = True
+    try:
+        msgs = parser.parse_buffer(frame) or []
+    except Exception:  # pymavlink raises its own and struct errors on odd bytes
+        return None
+    for m in msgs:
+        if m.get_msgId() == mavlink2.MAVLINK_MSG_ID_TUNNEL:
+            hdr = m.get_header()
+            mav = mavlink2.MAVLink(None, srcSystem=hdr.srcSystem, srcComponent=hdr.srcComponent)
+            out = mav.tunnel_encode(
+                m.target_system,
+                m.target_component,
+                m.payload_type,
+                m.payload_length,
+                m.payload,
+            )
+            return bytes(out.pack(mav))
+    return None
 
 
 @dataclass
@@ -20,6 +64,8 @@ class RelayStats:
     forwarded: int = 0
     dropped: int = 0
     by_direction: dict[str, int] = field(default_factory=dict)
+    injected: Counter[str] = field(default_factory=Counter)  # attack datagrams sent, by kind
+    attacked: set[str] = field(default_factory=set)  # "a" / "b": the apps flooded
 
 
 class _Side(asyncio.DatagramProtocol):
@@ -46,6 +92,12 @@ class LinkRelay:
         self.stats = RelayStats()
         self._rng = random.Random(seed)
         self._sides: dict[str, _Side] = {}
+        # Genuine frames as forwarded, by the side they were sent to.
+        self._recent: dict[str, deque[bytes]] = {
+            "a": deque(maxlen=_RECENT_FRAMES),
+            "b": deque(maxlen=_RECENT_FRAMES),
+        }
+        self._attacks: dict[str, asyncio.Task[None]] = {}
 
     async def start(self, host: str = "127.0.0.1") -> tuple[int, int]:
         loop = asyncio.get_running_loop()
@@ -81,6 +133,7 @@ class LinkRelay:
             return
         self.stats.forwarded += 1
         self.stats.by_direction[direction] = self.stats.by_direction.get(direction, 0) + 1
+        self._recent[other].append(data)
         out = self._sides[other].transport
         if out is None:
             return
@@ -90,7 +143,60 @@ class LinkRelay:
         else:
             out.sendto(data, target)
 
+    def attack_datagram(self, side: str, kind: str) -> bytes | None:
+        """One attack datagram of ``kind`` for the app on ``side``, forged from the genuine
+        frames it was last sent (None while there is nothing to forge from)."""
+        if kind == "garbage":
+            return self._rng.randbytes(self._rng.randint(1, 280))
+        recent = self._recent[side]
+        if not recent:
+            return None
+        genuine = recent[self._rng.randrange(len(recent))]
+        if kind == "replay":
+            return genuine
+        if len(genuine) <= _SIGNATURE_LEN + 12:
+            return None
+        if kind == "bad_signature":
+            return genuine[:-1] + bytes([genuine[-1] ^ 0x5A])
+        if kind == "unsigned":
+            return unsigned_copy(genuine)
+        raise ValueError(f"unknown attack kind {kind!r}")
+
+    def start_attack(self, side: str, rate_hz: float) -> None:
+        """Flood the app on ``side`` ("a" or "b") at ``rate_hz``, the kinds in turn, until
+        ``stop_attack``."""
+        self.stop_attack(side)
+        self.stats.attacked.add(side)
+        self._attacks[side] = asyncio.get_running_loop().create_task(
+            self._flood(side, rate_hz), name=f"link-attack-{side}"
+        )
+
+    def stop_attack(self, side: str | None = None) -> None:
+        for name in [side] if side is not None else list(self._attacks):
+            task = self._attacks.pop(name, None)
+            if task is not None:
+                task.cancel()
+
+    async def _flood(self, side: str, rate_hz: float) -> None:
+        period = 1.0 / rate_hz
+        loop = asyncio.get_running_loop()
+        next_t = loop.time()
+        i = 0
+        while True:
+            # Bursts that catch up with the schedule: a busy host still sends rate_hz on average.
+            while next_t <= loop.time():
+                kind = ATTACK_KINDS[i % len(ATTACK_KINDS)]
+                i += 1
+                next_t += period
+                data = self.attack_datagram(side, kind)
+                out = self._sides[side].transport if side in self._sides else None
+                if data is not None and out is not None:
+                    out.sendto(data, self.addr[side])
+                    self.stats.injected[kind] += 1
+            await asyncio.sleep(max(0.0, next_t - loop.time()))
+
     def close(self) -> None:
+        self.stop_attack()
         for side in self._sides.values():
             if side.transport is not None:
                 side.transport.close()

@@ -179,3 +179,46 @@ def test_without_modes_in_the_truth_the_autopilots_reported_mode_judges() -> Non
     assert h["safe_end"]  # returning, and RTL by the reported modes
     late = replace(rec, ebs_log=[modes[0], *r.ebs_log])  # never left offboard
     assert not held(late)["safe_end"]
+
+
+def test_an_ebs_that_must_stay_down_fails_once_it_lifts_off() -> None:
+    r = clean()
+    assert inv.check_takeoff(r).held  # not asked: either
+    down = replace(r, summary={**r.summary, "expect_takeoff": False}, truth=[truth(0.05), end()])
+    assert inv.check_takeoff(down).held
+    up = replace(down, truth=[truth(0.05), truth(0.6), end()])
+    check = inv.check_takeoff(up)
+    assert not check.held and "0.60 m" in check.detail
+
+
+def _rejected(t: float, **counts: int) -> dict[str, Any]:
+    return {"event": "link.rx.rejected", "t_mono_s": t, "counts": counts}
+
+
+def test_a_flooded_app_must_refuse_each_kind_and_log_counts_not_lines() -> None:
+    r = clean()
+    assert inv.check_link_attacks(r).held  # no attack in the run
+    injected = {"garbage": 100, "unsigned": 100, "bad_signature": 100, "replay": 100}
+    attacked = replace(
+        r,
+        summary={**r.summary, "link_relay": {"injected": injected, "attacked": ["ebs"]}},
+        ebs_log=[
+            _rejected(float(t), malformed=10, unsigned=10, bad_signature=10, replay=10)
+            for t in range(10)
+        ],
+    )
+    assert inv.check_link_attacks(attacked).held
+    # A kind that got through (or was counted as something else) fails by name.
+    leaky = replace(attacked, ebs_log=[_rejected(0.0, malformed=100, unsigned=100, replay=100)])
+    check = inv.check_link_attacks(leaky)
+    assert not check.held and "bad_signature" in check.detail
+    # One line per datagram: 400 lines in 4 s.
+    noisy = replace(
+        attacked,
+        ebs_log=[
+            _rejected(i / 100.0, **{reason: 1})
+            for i, reason in enumerate(["malformed", "unsigned", "bad_signature", "replay"] * 100)
+        ],
+    )
+    check = inv.check_link_attacks(noisy)
+    assert not check.held and "reject lines" in check.detail

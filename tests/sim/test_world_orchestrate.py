@@ -203,3 +203,18 @@ async def test_a_battery_dispensed_far_from_the_receiver_falls(tmp_path: Path) -
     assert s["transfer_lock_error_m"]["end"] == "dropped"
     assert s["transfer_s"] is not None  # this slide did go open -> closed
     assert not (tmp_path / "run" / "index.html").exists()
+
+
+def test_free_ports_are_never_ones_the_kernel_hands_out_nor_given_twice() -> None:
+    """A port named in an app's config is bound only seconds later; an ephemeral one could be
+    taken meanwhile by anything binding port 0 (the link relay did: "Address already in use")."""
+    import socket
+
+    from aerobridge.sim.orchestrate_parts import _ephemeral_low, free_port
+
+    ports = [free_port() for _ in range(50)] + [free_port(socket.SOCK_STREAM) for _ in range(10)]
+    assert len(set(ports)) == len(ports)
+    assert all(20000 <= p < _ephemeral_low() for p in ports)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))  # what the relay does
+        assert s.getsockname()[1] not in ports
