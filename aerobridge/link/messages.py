@@ -62,6 +62,7 @@ class AbortReason(enum.IntEnum):
     AUTOPILOT = 12  # the autopilot left offboard (failsafe, pilot took over)
     SAFETY = 13  # the safety envelope (keep-out, lock lost) ended the handoff
     NOT_READY = 14  # the receiver answered not ready
+    VEHICLE = 15  # the sender's own vehicle failed: a command refused or timed out, link lost
     OTHER = 255
 
 
@@ -299,12 +300,3 @@ ALL_MESSAGES: tuple[type[LinkMessage], ...] = (
     HandoffAbort,
     HandoffDone,
 )
-
-# TRANSITIONAL names, only for missions/adapters.py until the missions use the protocol objects
-# (docs/link.md, "For the missions"); nothing in link/ uses them. Delete with the adapter.
-SyncPrepare = HandoffPrepare
-SyncReady = HandoffReady
-SyncOpenAt = HandoffCommit
-BatteryReceived = HandoffReceived
-Abort = HandoffAbort
-Complete = HandoffDone

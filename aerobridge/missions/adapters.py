@@ -8,21 +8,28 @@
 - ``MavsdkVehicle`` implements ``Vehicle`` and ``StatusTextSink`` as it is.
 
 The link's wire messages and the missions' conversation messages differ in small ways, mapped
-here: the wire has no wind or handoff side in a request (wind 0, the configured side), no
-"not ready" answer (sent as an Abort with reason NOT_READY, read back as a not-ready answer: the
-EBS may ask again), the receiver's slide travels as its
-own SlideState message (folded into the next status here), and the open time is UNIX time on the
-EBS's clock (converted with the offset the session measures by ping).
+here: reasons are the link's enums on both sides (``ports.Reason`` carries the code the mission
+decided; nothing reads words back), a not-ready answer is ``HandoffReady(ready=False,
+not_ready)``, the receiver's slide also travels as its own SlideState message (folded into its
+status on the EBS), and the open time is UNIX time on the EBS's clock (converted with the offset
+the session measures by ping, refused here when past or too far ahead, as the receiver's protocol
+object does). Conversation messages count only for the request id bound to their sender.
+
+(Over our usual 400 lines with ``SessionLink``: it is transitional, deleted when the missions
+call ``link.endpoint.LinkEndpoint`` directly - docs/link.md, "For the missions".)
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import enum
+from collections import Counter
 from collections.abc import Awaitable
 from typing import Any, Protocol
 
 from aerobridge.clock import Clock
+from aerobridge.config.link import LinkConfig
 from aerobridge.geometry import GeoPoint, HandoffSide
 from aerobridge.hw.client import PayloadClient
 from aerobridge.hw.errors import PayloadError
@@ -44,6 +51,7 @@ from aerobridge.missions.ports import (
     LinkDown,
     LinkMessage,
     PayloadFault,
+    Reason,
     ReceiverStatus,
     RequestVerdict,
     SlideState,
@@ -54,24 +62,6 @@ from aerobridge.vision.types import BoardPose, Frame
 
 # --- link ------------------------------------------------------------------------------------
 
-_REJECT_WORDS: tuple[tuple[str, wire.RejectReason], ...] = (
-    ("fleet", wire.RejectReason.NOT_IN_FLEET),
-    ("signed", wire.RejectReason.NOT_IN_FLEET),
-    ("range", wire.RejectReason.OUT_OF_RANGE),
-    ("magazine", wire.RejectReason.NO_BATTERY),
-    ("battery", wire.RejectReason.BUSY),
-    ("busy", wire.RejectReason.BUSY),
-)
-_ABORT_WORDS: tuple[tuple[str, wire.AbortReason], ...] = (
-    ("stop requested", wire.AbortReason.OPERATOR),
-    ("link lost", wire.AbortReason.PEER_LOST),
-    ("payload", wire.AbortReason.SLIDE_FAULT),
-    ("marker", wire.AbortReason.VISION_LOST),
-    ("not ready", wire.AbortReason.POSITION),
-    ("timeout", wire.AbortReason.TIMEOUT),
-    ("took over", wire.AbortReason.TIMEOUT),
-    ("IR", wire.AbortReason.BATTERY_NOT_RECEIVED),
-)
 _SLIDE_TO_WIRE = {
     SlideState.CLOSED: wire.SlidePosition.CLOSED,
     SlideState.OPENING: wire.SlidePosition.OPENING,
@@ -82,9 +72,9 @@ _SLIDE_TO_WIRE = {
 _SLIDE_FROM_WIRE = {v: k for k, v in _SLIDE_TO_WIRE.items()}
 
 
-def _pick(text: str, table: tuple[tuple[str, Any], ...], default: Any) -> Any:
-    lower = text.lower()
-    return next((reason for word, reason in table if word.lower() in lower), default)
+def _text(code: enum.Enum) -> str:
+    """A received code's text for the mission's logs (``EBS_BATTERY_LOW``: "ebs battery low")."""
+    return code.name.lower().replace("_", " ")
 
 
 class SessionLink:
@@ -98,15 +88,19 @@ class SessionLink:
         peer_lost_s: float,
         side: HandoffSide = "back",
         wall: WallClock | None = None,
+        link_cfg: LinkConfig | None = None,
     ) -> None:
         self.session = session
         self.clock = clock
         self.peer_lost_s = peer_lost_s
         self.side = side
         self.wall = wall or SystemWallClock()
+        self.cfg = link_cfg or LinkConfig()  # the open-time bounds
         self.log: Any = get_logger("missions.link")
+        self.ignored: Counter[str] = Counter()
         self._inbox: list[Inbound] = []
-        self._request_id: dict[int, int] = {}
+        self._request_id: dict[int, int] = {}  # per peer: the request id of its conversation
+        self._served: set[int] = set()  # peers whose request we received (we are their EBS)
         self._handoff_id: dict[int, int] = {}
         self._slide: dict[int, SlideState] = {}
         self._sent_slide: dict[int, SlideState] = {}
@@ -173,50 +167,17 @@ class SessionLink:
         m = message
         if isinstance(m, BatteryRequest):
             self._request_id[peer_id] = m.request_id
-            self._command(
-                peer_id,
-                wire.BatteryRequest(
-                    request_id=m.request_id,
-                    receiver_system_id=self.session.system_id,
-                    lat_deg=m.position.lat_deg,
-                    lon_deg=m.position.lon_deg,
-                    alt_amsl_m=m.position.alt_amsl_m,
-                    h_acc_m=m.h_acc_m,
-                    v_acc_m=m.v_acc_m,
-                    heading_deg=m.yaw_deg % 360.0,
-                    battery_percent=m.battery_percent,
-                    battery_voltage_v=0.0,
-                ),
-            )
+            self._command(peer_id, self._request_to_wire(m))
         elif isinstance(m, RequestVerdict):
             if m.accepted:
                 self._command(
                     peer_id, wire.RequestAccept(request_id=m.request_id, eta_s=min(m.eta_s, 3600.0))
                 )
             else:
-                reason = _pick(m.reason, _REJECT_WORDS, wire.RejectReason.OTHER)
+                reason = m.code or wire.RejectReason.OTHER
                 self._command(peer_id, wire.RequestReject(request_id=m.request_id, reason=reason))
         elif isinstance(m, ReceiverStatus):
-            await self._send(
-                peer_id,
-                wire.ReceiverStatus(
-                    request_id=rid,
-                    lat_deg=m.position.lat_deg,
-                    lon_deg=m.position.lon_deg,
-                    alt_amsl_m=m.position.alt_amsl_m,
-                    vn_m_s=m.velocity_ned_m_s[0],
-                    ve_m_s=m.velocity_ned_m_s[1],
-                    vd_m_s=m.velocity_ned_m_s[2],
-                    heading_deg=m.yaw_deg % 360.0,
-                    mode=(
-                        wire.ReceiverMode.POSITION_LOCK
-                        if m.holding
-                        else wire.ReceiverMode.HOVER
-                        if m.airborne
-                        else wire.ReceiverMode.LANDING
-                    ),
-                ),
-            )
+            await self._send(peer_id, _status_to_wire(rid, m))
             if self._sent_slide.get(peer_id) is not m.slide:
                 self._sent_slide[peer_id] = m.slide
                 self._command(
@@ -231,80 +192,147 @@ class SessionLink:
             pass  # liveness comes from the session's pings to the watched peer
         elif isinstance(m, HandoffPrepare):
             self._handoff_id[peer_id] = m.handoff_id
-            self._command(peer_id, wire.SyncPrepare(request_id=rid))
+            self._command(peer_id, wire.HandoffPrepare(request_id=rid))
         elif isinstance(m, HandoffReady):
-            if m.ready:
-                self._command(peer_id, wire.SyncReady(request_id=rid))
-            else:
-                self._command(
-                    peer_id, wire.Abort(request_id=rid, reason=wire.AbortReason.NOT_READY)
-                )
+            self._command(
+                peer_id,
+                wire.HandoffReady(request_id=rid, ready=m.ready, not_ready=m.not_ready),
+            )
         elif isinstance(m, HandoffCommit):
             open_at = self.wall.unix_s() + m.open_in_s
-            self._command(peer_id, wire.SyncOpenAt(request_id=rid, open_at_unix_s=open_at))
+            self._command(peer_id, wire.HandoffCommit(request_id=rid, open_at_unix_s=open_at))
         elif isinstance(m, HandoffReceived):
-            self._command(peer_id, wire.BatteryReceived(request_id=rid))
+            self._command(peer_id, wire.HandoffReceived(request_id=rid))
         elif isinstance(m, HandoffAbort):
-            reason = _pick(m.reason, _ABORT_WORDS, wire.AbortReason.OTHER)
-            self._command(peer_id, wire.Abort(request_id=rid, reason=reason))
+            self._command(peer_id, wire.HandoffAbort(request_id=rid, reason=m.code))
         elif isinstance(m, HandoffDone):
-            self._command(peer_id, wire.Complete(request_id=rid))
+            self._command(peer_id, wire.HandoffDone(request_id=rid))
+
+    def _request_to_wire(self, m: BatteryRequest) -> wire.BatteryRequest:
+        return wire.BatteryRequest(
+            request_id=m.request_id,
+            receiver_system_id=self.session.system_id,
+            lat_deg=m.position.lat_deg,
+            lon_deg=m.position.lon_deg,
+            alt_amsl_m=m.position.alt_amsl_m,
+            h_acc_m=m.h_acc_m,
+            v_acc_m=m.v_acc_m,
+            heading_deg=m.yaw_deg % 360.0,
+            battery_percent=m.battery_percent,
+            battery_voltage_v=0.0,  # the mission's request has no voltage
+            wind_m_s=min(m.wind_m_s, 50.0),
+            side=m.side,
+        )
+
+    def _bound(self, peer_id: int, m: wire.LinkMessage) -> bool:
+        """Is ``m`` part of the conversation with ``peer_id``? A request (re)binds it; any
+        other conversation message must carry the bound request id (a status may come first)."""
+        if not isinstance(m, wire.ConversationMessage) or isinstance(m, wire.BatteryRequest):
+            return True
+        bound = self._request_id.get(peer_id)
+        if bound is None:
+            return isinstance(m, wire.ReceiverStatus)
+        return m.request_id == bound
 
     def _from_wire(self, peer_id: int, m: wire.LinkMessage) -> LinkMessage | None:
+        if not self._bound(peer_id, m):
+            self.ignored["other_request"] += 1
+            return None
         hid = self._handoff_id.get(peer_id, self._request_id.get(peer_id, 1))
         if isinstance(m, wire.BatteryRequest):
             self._request_id[peer_id] = m.request_id
+            self._served.add(peer_id)
             return BatteryRequest(
                 m.request_id,
                 GeoPoint(m.lat_deg, m.lon_deg, m.alt_amsl_m),
                 m.heading_deg,
                 m.battery_percent,
-                0.0,  # the wire carries no wind estimate
-                self.side,
+                m.wind_m_s,
+                m.side,
                 m.h_acc_m,
                 m.v_acc_m,
             )
         if isinstance(m, wire.RequestAccept):
             return RequestVerdict(m.request_id, True, "", m.eta_s)
         if isinstance(m, wire.RequestReject):
-            return RequestVerdict(m.request_id, False, m.reason.name.lower())
+            return RequestVerdict(m.request_id, False, Reason(_text(m.reason), m.reason))
         if isinstance(m, wire.SlideState):
-            self._slide[peer_id] = _SLIDE_FROM_WIRE[m.position]
+            # Only a receiver we serve reports a slide we use, and only its own.
+            if peer_id in self._served and m.side is wire.SlideSide.RECEIVER:
+                self._slide[peer_id] = _SLIDE_FROM_WIRE.get(m.position, SlideState.FAULT)
+            else:
+                self.ignored["wrong_side"] += 1
             return None
         if isinstance(m, wire.ReceiverStatus):
-            return ReceiverStatus(
-                GeoPoint(m.lat_deg, m.lon_deg, m.alt_amsl_m),
-                (m.vn_m_s, m.ve_m_s, m.vd_m_s),
-                m.heading_deg,
-                m.mode is wire.ReceiverMode.POSITION_LOCK,
-                self._slide.get(peer_id, SlideState.CLOSED),
-                False,
-                0.0,
-                m.mode
-                in (
-                    wire.ReceiverMode.HOVER,
-                    wire.ReceiverMode.POSITION_LOCK,
-                    wire.ReceiverMode.MISSION,
-                ),
-            )
-        if isinstance(m, wire.SyncPrepare):
+            slide = _SLIDE_FROM_WIRE.get(m.slide, SlideState.CLOSED)
+            return _status_from_wire(m, self._slide.get(peer_id, slide))
+        if isinstance(m, wire.HandoffPrepare):
             self._handoff_id[peer_id] = m.request_id
             return HandoffPrepare(m.request_id)
-        if isinstance(m, wire.SyncReady):
-            return HandoffReady(hid, True)
-        if isinstance(m, wire.SyncOpenAt):
-            offset = self.session.health(peer_id).clock_offset_s or 0.0
-            open_in = m.open_at_unix_s - (self.wall.unix_s() + offset)
-            return HandoffCommit(hid, max(0.0, open_in))
-        if isinstance(m, wire.BatteryReceived):
+        if isinstance(m, wire.HandoffReady):
+            if m.ready:
+                return HandoffReady(hid, True)
+            return HandoffReady(hid, False, Reason(_text(m.not_ready), m.not_ready))
+        if isinstance(m, wire.HandoffCommit):
+            return self._commit_from_wire(peer_id, m, hid)
+        if isinstance(m, wire.HandoffReceived):
             return HandoffReceived(hid)
-        if isinstance(m, wire.Abort):
-            if m.reason is wire.AbortReason.NOT_READY:
-                return HandoffReady(hid, False, "not ready")
-            return HandoffAbort(hid, m.reason.name.lower().replace("_", " "))
-        if isinstance(m, wire.Complete):
+        if isinstance(m, wire.HandoffAbort):
+            return HandoffAbort(hid, Reason(_text(m.reason), m.reason))
+        if isinstance(m, wire.HandoffDone):
             return HandoffDone(hid)
         return None
+
+    def _commit_from_wire(
+        self, peer_id: int, m: wire.HandoffCommit, hid: int
+    ) -> HandoffCommit | HandoffAbort:
+        """The open time on our clock, or (past by more than the allowed skew, or further ahead
+        than ``max_open_ahead_s``) an abort: an open time 30 s past must not mean "open now"."""
+        offset = self.session.health(peer_id).clock_offset_s or 0.0
+        open_in = m.open_at_unix_s - (self.wall.unix_s() + offset)
+        if -self.cfg.max_clock_skew_s <= open_in <= self.cfg.max_open_ahead_s:
+            return HandoffCommit(hid, max(0.0, open_in))
+        code = wire.AbortReason.OPEN_TIME_INVALID
+        self.log.warning("link.commit_refused", sysid=peer_id, open_in_s=round(open_in, 3))
+        self._command(peer_id, wire.HandoffAbort(request_id=m.request_id, reason=code))
+        return HandoffAbort(hid, Reason(f"open time invalid ({open_in:+.1f} s)", code))
+
+
+def _status_to_wire(rid: int, m: ReceiverStatus) -> wire.ReceiverStatus:
+    return wire.ReceiverStatus(
+        request_id=rid,
+        lat_deg=m.position.lat_deg,
+        lon_deg=m.position.lon_deg,
+        alt_amsl_m=m.position.alt_amsl_m,
+        vn_m_s=m.velocity_ned_m_s[0],
+        ve_m_s=m.velocity_ned_m_s[1],
+        vd_m_s=m.velocity_ned_m_s[2],
+        heading_deg=m.yaw_deg % 360.0,
+        mode=(
+            wire.ReceiverMode.POSITION_LOCK
+            if m.holding
+            else wire.ReceiverMode.HOVER
+            if m.airborne
+            else wire.ReceiverMode.LANDING
+        ),
+        battery_percent=m.battery_percent,
+        slide=_SLIDE_TO_WIRE[m.slide],
+        ir_blocked=m.ir_blocked,
+    )
+
+
+def _status_from_wire(m: wire.ReceiverStatus, slide: SlideState) -> ReceiverStatus:
+    return ReceiverStatus(
+        GeoPoint(m.lat_deg, m.lon_deg, m.alt_amsl_m),
+        (m.vn_m_s, m.ve_m_s, m.vd_m_s),
+        m.heading_deg,
+        m.mode is wire.ReceiverMode.POSITION_LOCK,
+        slide,
+        m.ir_blocked,
+        m.battery_percent,
+        m.mode
+        in (wire.ReceiverMode.HOVER, wire.ReceiverMode.POSITION_LOCK, wire.ReceiverMode.MISSION),
+    )
 
 
 # --- payload ---------------------------------------------------------------------------------

@@ -17,6 +17,7 @@ from aerobridge.config import AppConfig
 from aerobridge.control.search import CameraFootprint
 from aerobridge.flight.api import Vehicle
 from aerobridge.geometry import GeoPoint
+from aerobridge.link.messages import AbortReason
 from aerobridge.missions.ebs_base import EbsPhase
 from aerobridge.missions.ebs_context import VISION_TASK, EbsContext
 from aerobridge.missions.ebs_handoff import BackOff, Handoff
@@ -28,6 +29,7 @@ from aerobridge.missions.ports import (
     MissionLink,
     PayloadPort,
     PoseSource,
+    Reason,
     StatusTextSink,
 )
 from aerobridge.missions.runner import Phase, Runner
@@ -97,7 +99,10 @@ class EbsMission:
         ctx = self.ctx
         own = ctx.own
         if ctx.stop_reason is not None and not phase.is_abort:
-            return PhaseResult(Outcome.INTERRUPTED, f"stop requested: {ctx.stop_reason}")
+            return PhaseResult(
+                Outcome.INTERRUPTED,
+                Reason(f"stop requested: {ctx.stop_reason}", AbortReason.OPERATOR),
+            )
         if not own.telemetry_fresh():
             return PhaseResult(Outcome.INTERRUPTED, "vehicle connection lost: telemetry stale")
         if phase.requires_offboard:

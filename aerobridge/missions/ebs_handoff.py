@@ -17,6 +17,7 @@ import math
 from typing import Any
 
 from aerobridge.control.approach import backoff_point
+from aerobridge.link.messages import AbortReason
 from aerobridge.missions.ebs_aborts import AbortReturn, abort_near_receiver
 from aerobridge.missions.ebs_base import (
     OFFBOARD_MODES,
@@ -34,6 +35,7 @@ from aerobridge.missions.ports import (
     HandoffPrepare,
     HandoffReady,
     HandoffReceived,
+    Reason,
     SlideState,
 )
 from aerobridge.missions.runner import Phase
@@ -78,9 +80,14 @@ class Handoff(EbsPhase):
         await ctx.desk.refresh_magazine(ctx.payload)
         self.slot = next((i for i, full in enumerate(ctx.desk.magazine) if full), -1)
         if self.slot < 0:
-            return PhaseResult(Outcome.REJECTED, "payload fault: magazine empty")
+            return PhaseResult(
+                Outcome.REJECTED, Reason("payload fault: magazine empty", AbortReason.PAYLOAD_FAULT)
+            )
         if ctx.payload.slide_state() is not SlideState.CLOSED:
-            return PhaseResult(Outcome.REJECTED, "payload fault: EBS slide not closed")
+            return PhaseResult(
+                Outcome.REJECTED,
+                Reason("payload fault: EBS slide not closed", AbortReason.SLIDE_FAULT),
+            )
         self.gate = DispenseGate(ctx.cfg, ctx.tracker, job.side)
         ctx.desk.take_inbox()
         await self._prepare()
@@ -106,7 +113,10 @@ class Handoff(EbsPhase):
         for inbound in ctx.desk.take_inbox():
             msg = inbound.message
             if isinstance(msg, HandoffAbort) and msg.handoff_id == job.handoff_id:
-                return PhaseResult(Outcome.INTERRUPTED, f"receiver aborted: {msg.reason}")
+                # The receiver's own code goes back with our abort (it knows why it stopped).
+                return PhaseResult(
+                    Outcome.INTERRUPTED, Reason(f"receiver aborted: {msg.reason}", msg.code)
+                )
             if (
                 isinstance(msg, HandoffReady)
                 and msg.handoff_id == job.handoff_id
@@ -114,7 +124,10 @@ class Handoff(EbsPhase):
             ):
                 if not msg.ready:
                     if self.prepares >= ctx.m.ebs.prepare_attempts:
-                        return PhaseResult(Outcome.REJECTED, f"receiver not ready: {msg.reason}")
+                        return PhaseResult(
+                            Outcome.REJECTED,
+                            Reason(f"receiver not ready: {msg.reason}", AbortReason.NOT_READY),
+                        )
                     # A hovering receiver on PX4 SIH is "not steady" 40 % of the time (its
                     # EKF's velocity 0.3 m/s median): ask again while the lock holds.
                     ctx.log.info("handoff.not_ready", reason=msg.reason, attempt=self.prepares)
@@ -145,7 +158,10 @@ class Handoff(EbsPhase):
         if decision.abort_reason is not None:
             return PhaseResult(Outcome.TIMEOUT, decision.abort_reason)
         if not ctx.link.peer_alive(job.receiver_id):
-            return PhaseResult(Outcome.INTERRUPTED, "link lost: receiver not heard")
+            return PhaseResult(
+                Outcome.INTERRUPTED,
+                Reason("link lost: receiver not heard", AbortReason.PEER_LOST),
+            )
         said = await self._messages(now_s)
         if said is not None:
             return said
@@ -187,7 +203,10 @@ class Handoff(EbsPhase):
             ctx.log.info("payload.dispense.done", slot=self.slot)
             self._to(HandoffStage.DISPENSED)
         elif stage is HandoffStage.DISPENSED and now_s - self.t_stage > t.received_s:
-            return PhaseResult(Outcome.TIMEOUT, "no IR confirmation from the receiver")
+            return PhaseResult(
+                Outcome.TIMEOUT,
+                Reason("no IR confirmation from the receiver", AbortReason.BATTERY_NOT_RECEIVED),
+            )
         elif stage is HandoffStage.CLOSING:
             done = task_result(self.task)
             if done is not None:

@@ -14,7 +14,8 @@ from aerobridge.flight.errors import (
     OffboardDeactivated,
     StaleTelemetry,
 )
-from aerobridge.missions.ports import LinkDown, PayloadFault
+from aerobridge.link.messages import AbortReason
+from aerobridge.missions.ports import LinkDown, PayloadFault, Reason
 
 
 class Outcome(str, enum.Enum):
@@ -34,10 +35,24 @@ class SafeState(str, enum.Enum):
     AUTOPILOT = "autopilot"  # we stopped commanding; the autopilot's own failsafe flies
 
 
+# The abort code a reason given as plain text gets from its outcome: a phase's reason is what the
+# EBS tells the receiver when it aborts, and the outcome is the one typed fact every phase gives.
+_OUTCOME_ABORT = {
+    Outcome.TIMEOUT: AbortReason.TIMEOUT,
+    Outcome.DEACTIVATED: AbortReason.AUTOPILOT,
+    Outcome.LOST: AbortReason.VISION_LOST,
+}
+
+
 @dataclass(frozen=True)
 class PhaseResult:
     outcome: Outcome
-    reason: str = ""
+    reason: str = ""  # always a ``Reason`` once built: a typed one is kept as given
+
+    def __post_init__(self) -> None:
+        if self.reason and not isinstance(self.reason, Reason):
+            code = _OUTCOME_ABORT.get(self.outcome, AbortReason.OTHER)
+            object.__setattr__(self, "reason", Reason(self.reason, code))
 
     @property
     def ok(self) -> bool:
@@ -56,19 +71,23 @@ class MissionResult:
 
 
 def result_from_error(err: BaseException) -> PhaseResult:
-    """The outcome an I/O error means for the phase it interrupted."""
+    """The outcome an I/O error means for the phase it interrupted (with its abort code)."""
     if isinstance(err, OffboardDeactivated):
-        return PhaseResult(Outcome.DEACTIVATED, f"offboard deactivated: {err}")
+        return _result(Outcome.DEACTIVATED, f"offboard deactivated: {err}", AbortReason.AUTOPILOT)
     if isinstance(err, (ConnectionLost, StaleTelemetry)):
-        return PhaseResult(Outcome.INTERRUPTED, f"vehicle connection lost: {err}")
+        return _result(Outcome.INTERRUPTED, f"vehicle connection lost: {err}", AbortReason.VEHICLE)
     if isinstance(err, CommandRejected):
-        return PhaseResult(Outcome.REJECTED, f"vehicle rejected {err}")
+        return _result(Outcome.REJECTED, f"vehicle rejected {err}", AbortReason.VEHICLE)
     if isinstance(err, CommandTimeout):
-        return PhaseResult(Outcome.TIMEOUT, f"vehicle command timed out: {err}")
+        return _result(Outcome.TIMEOUT, f"vehicle command timed out: {err}", AbortReason.VEHICLE)
     if isinstance(err, FlightError):
-        return PhaseResult(Outcome.INTERRUPTED, f"vehicle error: {err}")
+        return _result(Outcome.INTERRUPTED, f"vehicle error: {err}", AbortReason.VEHICLE)
     if isinstance(err, PayloadFault):
-        return PhaseResult(Outcome.REJECTED, f"payload fault: {err}")
+        return _result(Outcome.REJECTED, f"payload fault: {err}", AbortReason.PAYLOAD_FAULT)
     if isinstance(err, LinkDown):
-        return PhaseResult(Outcome.INTERRUPTED, f"link lost: {err}")
+        return _result(Outcome.INTERRUPTED, f"link lost: {err}", AbortReason.PEER_LOST)
     raise err
+
+
+def _result(outcome: Outcome, text: str, code: AbortReason) -> PhaseResult:
+    return PhaseResult(outcome, Reason(text, code))

@@ -8,16 +8,18 @@
 - Payload: ``PayloadPort``, the slide, the magazine dispenser, the IR beam.
 
 The message types are this package's own; ``adapters`` maps them to the link layer's wire messages.
+Their reasons are the link's enums (``Reason``: text for people, a typed code for the wire).
 """
 
 from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
-from typing import Protocol, Union
+from typing import Protocol, TypeVar, Union
 
 from aerobridge.flight.types import StatusSeverity
 from aerobridge.geometry import GeoPoint, HandoffSide
+from aerobridge.link.messages import AbortReason, NotReadyReason, RejectReason
 from aerobridge.vision.types import BoardPose
 
 
@@ -39,6 +41,40 @@ class LinkDown(Exception):
 
 class VisionUnavailable(Exception):
     """The camera or the localiser stopped delivering frames."""
+
+
+# --- reasons ----------------------------------------------------------------------------------
+
+ReasonCode = RejectReason | AbortReason | NotReadyReason
+_Code = TypeVar("_Code", RejectReason, AbortReason, NotReadyReason)
+
+
+class Reason(str):
+    """A reason's text (logs, results, the operator) that carries its typed code (the wire).
+
+    The missions pass reasons along as text (``PhaseResult.reason``, ``verify_request``'s answer)
+    through code that only logs or forwards them; a ``str`` that keeps its code lets the code
+    arrive at the link unchanged, so nothing reads the words back. Set it where the decision is
+    made. Text built from it (an f-string) is plain text again: it has no code.
+    """
+
+    code: ReasonCode
+
+    def __new__(cls, text: str, code: ReasonCode) -> Reason:
+        self = super().__new__(cls, text)
+        self.code = code
+        return self
+
+    def __getnewargs__(self) -> tuple[str, ReasonCode]:  # type: ignore[override]
+        # copy/deepcopy/pickle rebuild through __new__, which needs the code too
+        return str(self), self.code
+
+
+def reason_code(reason: str, kind: type[_Code], untyped: _Code) -> _Code:
+    """``reason``'s typed code if it carries one of ``kind``; else ``untyped`` (OTHER): a plain
+    text is an unknown reason, never one guessed from its words."""
+    code = getattr(reason, "code", None)
+    return code if isinstance(code, kind) else untyped
 
 
 # --- the conversation -------------------------------------------------------------------------
@@ -66,8 +102,13 @@ class RequestVerdict:
 
     request_id: int
     accepted: bool
-    reason: str = ""
+    reason: str = ""  # a ``Reason`` with a ``RejectReason`` where the EBS decided it
     eta_s: float = 0.0
+
+    @property
+    def code(self) -> RejectReason | None:
+        """Why it was rejected (None when accepted)."""
+        return None if self.accepted else reason_code(self.reason, RejectReason, RejectReason.OTHER)
 
 
 @dataclass(frozen=True)
@@ -103,7 +144,14 @@ class HandoffPrepare:
 class HandoffReady:
     handoff_id: int
     ready: bool
-    reason: str = ""
+    reason: str = ""  # a ``Reason`` with a ``NotReadyReason`` where the receiver decided it
+
+    @property
+    def not_ready(self) -> NotReadyReason:
+        """Why not ready (NONE when ready)."""
+        if self.ready:
+            return NotReadyReason.NONE
+        return reason_code(self.reason, NotReadyReason, NotReadyReason.OTHER)
 
 
 @dataclass(frozen=True)
@@ -125,7 +173,11 @@ class HandoffReceived:
 @dataclass(frozen=True)
 class HandoffAbort:
     handoff_id: int
-    reason: str
+    reason: str  # a ``Reason`` with an ``AbortReason`` (``PhaseResult`` gives each one)
+
+    @property
+    def code(self) -> AbortReason:
+        return reason_code(self.reason, AbortReason, AbortReason.OTHER)
 
 
 @dataclass(frozen=True)

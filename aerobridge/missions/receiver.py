@@ -25,6 +25,7 @@ from aerobridge.config import AppConfig
 from aerobridge.flight.api import Vehicle
 from aerobridge.flight.types import FlightMode
 from aerobridge.geometry import GeoPoint, HandoffSide
+from aerobridge.link.messages import AbortReason, NotReadyReason
 from aerobridge.log import get_logger
 from aerobridge.missions.outcomes import (
     SUCCESS,
@@ -48,12 +49,26 @@ from aerobridge.missions.ports import (
     MissionLink,
     PayloadFault,
     PayloadPort,
+    Reason,
     ReceiverStatus,
     RequestVerdict,
     SlideState,
     StatusTextSink,
 )
 from aerobridge.missions.runner import Phase, Runner
+
+# The EBS never answered the request: it is out of reach (not a step of the handoff timing out).
+NO_ANSWER = Reason("no answer from the EBS", AbortReason.PEER_LOST)
+
+
+def not_ready_reason(steady: bool, closed: bool) -> Reason:
+    """Why the receiver is not ready for the slides to open (the first unmet condition; with
+    both met, the IR beam is blocked)."""
+    if not steady:
+        return Reason("not holding steadily", NotReadyReason.NOT_STEADY)
+    if not closed:
+        return Reason("slide not closed", NotReadyReason.SLIDE_NOT_CLOSED)
+    return Reason("IR blocked", NotReadyReason.IR_BLOCKED)
 
 
 class ReceiverContext:
@@ -223,7 +238,7 @@ class RequestPhase(Phase):
             return PhaseResult(Outcome.REJECTED, f"request rejected: {v.reason}")
         if now_s - self.t_sent >= ctx.r.request_retry_s:
             if self.sent >= ctx.r.request_attempts:
-                return PhaseResult(Outcome.TIMEOUT, "no answer from the EBS")
+                return PhaseResult(Outcome.TIMEOUT, NO_ANSWER)
             status = ctx.status()
             if status is None or ctx.mode() is not FlightMode.HOLD:
                 return None  # the hold shows in telemetry with the next heartbeat
@@ -307,11 +322,7 @@ class HoldForService(Phase):
                 ctx.log.info("handoff.ready")
                 self._to("ready")
             elif now_s - self.t_state > ctx.r.ready_wait_s:
-                why = (
-                    "not holding steadily"
-                    if not steady
-                    else ("slide not closed" if not closed else "IR blocked")
-                )
+                why = not_ready_reason(steady, closed)
                 await ctx.send(HandoffReady(self.handoff_id, False, why))
                 ctx.log.info("handoff.not_ready", reason=why)
                 self._to("waiting")

@@ -77,7 +77,9 @@ async def run_ebs_service(
         session = build_session(cfg.link, cfg.mission.system_id, clock)
         await session.start()
         stack.push_async_callback(session.close)
-        link = SessionLink(session, clock, cfg.link.peer_lost_s, cfg.mission.handoff.side)
+        link = SessionLink(
+            session, clock, cfg.link.peer_lost_s, cfg.mission.handoff.side, link_cfg=cfg.link
+        )
         await link.start()
         stack.push_async_callback(link.close)
         camera = LocalisedCamera(
@@ -115,7 +117,9 @@ async def run_receiver_request(
         session = build_session(cfg.link, cfg.mission.system_id, clock)
         await session.start()
         stack.push_async_callback(session.close)
-        link = SessionLink(session, clock, cfg.link.peer_lost_s, cfg.mission.handoff.side)
+        link = SessionLink(
+            session, clock, cfg.link.peer_lost_s, cfg.mission.handoff.side, link_cfg=cfg.link
+        )
         await link.start()
         stack.push_async_callback(link.close)
         link.watch(cfg.link.peer_system_id)

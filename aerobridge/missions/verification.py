@@ -1,4 +1,5 @@
-"""Request verification (pure): may the EBS serve this receiver now? None, or why not."""
+"""Request verification (pure): may the EBS serve this receiver now? None, or why not (a
+``Reason`` carrying the ``RejectReason`` the receiver is sent)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ from dataclasses import dataclass
 
 from aerobridge.config.mission import VerificationConfig
 from aerobridge.geometry import Vec3
+from aerobridge.link.messages import RejectReason
+from aerobridge.missions.ports import Reason
 
 
 @dataclass(frozen=True)
@@ -36,22 +39,25 @@ def verify_request(
     wind_m_s: float,
     ebs: EbsCapacity,
     cfg: VerificationConfig,
-) -> str | None:
+) -> Reason | None:
     if not authenticated:
-        return "not signed with the fleet key"
+        return Reason("not signed with the fleet key", RejectReason.NOT_IN_FLEET)
     if sender_id not in fleet_system_ids:
-        return f"system {sender_id} is not in the fleet"
+        return Reason(f"system {sender_id} is not in the fleet", RejectReason.NOT_IN_FLEET)
     distance = math.hypot(
         float(p_receiver_ned_m[0] - ebs.p_home_ned_m[0]),
         float(p_receiver_ned_m[1] - ebs.p_home_ned_m[1]),
     )
     if distance > cfg.max_range_m:
-        return f"out of range: {distance:.0f} m > {cfg.max_range_m:.0f} m"
+        text = f"out of range: {distance:.0f} m > {cfg.max_range_m:.0f} m"
+        return Reason(text, RejectReason.OUT_OF_RANGE)
     if ebs.batteries_free <= 0:
-        return "no charged battery left in the magazine"
+        return Reason("no charged battery left in the magazine", RejectReason.NO_BATTERY)
     need = required_battery_percent(ebs.p_now_ned_m, p_receiver_ned_m, ebs.p_home_ned_m, cfg)
     if ebs.battery_percent < need:
-        return f"EBS battery {ebs.battery_percent:.0f} % < {need:.0f} % needed"
+        text = f"EBS battery {ebs.battery_percent:.0f} % < {need:.0f} % needed"
+        return Reason(text, RejectReason.EBS_BATTERY_LOW)
     if wind_m_s > cfg.max_wind_m_s:
-        return f"wind {wind_m_s:.1f} m/s > {cfg.max_wind_m_s:.1f} m/s"
+        text = f"wind {wind_m_s:.1f} m/s > {cfg.max_wind_m_s:.1f} m/s"
+        return Reason(text, RejectReason.WIND_TOO_STRONG)
     return None

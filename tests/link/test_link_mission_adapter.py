@@ -1,13 +1,21 @@
 """The missions' link adapter (``SessionLink``) over two real signed sessions on UDP: a receiver's
-"not ready" reaches the EBS as a not-ready answer it may ask again after, not as an abort."""
+"not ready" reaches the EBS as a not-ready answer it may ask again after, not as an abort.
+(More in test_link_mission_reasons.py.)"""
 
 from __future__ import annotations
 
 import asyncio
 
 from aerobridge.clock import MonotonicClock
+from aerobridge.geometry import GeoPoint
 from aerobridge.missions.adapters import SessionLink
-from aerobridge.missions.ports import HandoffAbort, HandoffPrepare, HandoffReady, Inbound
+from aerobridge.missions.ports import (
+    BatteryRequest,
+    HandoffAbort,
+    HandoffPrepare,
+    HandoffReady,
+    Inbound,
+)
 from tests.link.link_harness import EBS_ID, RX_ID, session_pair
 
 
@@ -30,6 +38,9 @@ async def test_not_ready_is_an_answer_and_a_second_prepare_goes_through() -> Non
         await ebs.start()
         await rx.start()
         try:
+            # the request binds its id on both sides: nothing else counts before it
+            await rx.send(EBS_ID, BatteryRequest(7, GeoPoint(47.4, 8.5, 488.0), 0.0, 20.0, 1.0))
+            await _next(ebs, BatteryRequest)
             for attempt in range(2):
                 await ebs.send(RX_ID, HandoffPrepare(7))
                 got = await _next(rx, HandoffPrepare)

@@ -97,6 +97,28 @@ async def test_a_future_frame_does_not_pin_its_stream_over_udp() -> None:
         assert p.ebs.stats["delivered"] == 1
 
 
+@pytest.mark.parametrize(("max_future_s", "accepted"), [(1.0, False), (3.0, True)])
+def test_the_future_bound_is_the_configured_one(
+    tmp_path: Path, max_future_s: float, accepted: bool
+) -> None:
+    """``link.max_future_s`` (a few seconds, not the 60 s stream window) is what the session
+    built from the config enforces; a bound of a minute is refused as configuration."""
+    write_key_file(tmp_path / "fleet.key", KEY)
+    cfg = fast_config(
+        key_file=str(tmp_path / "fleet.key"),
+        state_file=str(tmp_path / "state.json"),
+        max_future_s=max_future_s,
+    )
+    wall = _Wall(NOW)
+    session = build_session(cfg, EBS_ID, wall=wall)
+    wall.t = NOW + 100.0  # well after the start floor
+    frames = session.decoder.feed_datagram(_frame(RX_ID, wall.t + 2.0), wall.t)
+    assert (len(frames) == 1) is accepted
+    assert session.decoder.rejects == ({} if accepted else {"future": 1})
+    with pytest.raises(ValueError, match="max_future_s"):
+        fast_config(max_future_s=60.0)
+
+
 # -- the reply address --------------------------------------------------------------------------
 
 
