@@ -288,20 +288,19 @@ def check_link_attacks(r: RunRecord) -> Check:
     least ``ATTACK_SEEN_SHARE`` of those sent: the rest the kernel may drop), and logged the
     rejects as counts at most once a second, not a line per datagram."""
     relay = r.summary.get("link_relay") or {}
-    injected: Mapping[str, int] = relay.get("injected") or {}
-    attacked = relay.get("attacked") or []
-    if not injected or not attacked:
+    injected: Mapping[str, Mapping[str, int]] = relay.get("injected") or {}
+    if not injected:
         return Check("link_attacks", True, "no attack")
     problems: list[str] = []
     parts: list[str] = []
-    for name in attacked:
+    for name, kinds in sorted(injected.items()):
         log = r.ebs_log if name == "ebs" else r.receiver_log
         lines = _events(log, "link.rx.rejected")
         counts: dict[str, int] = {}
         for e in lines:
             for reason, n in (e.get("counts") or {}).items():
                 counts[reason] = counts.get(reason, 0) + int(n)
-        for kind, sent in sorted(injected.items()):
+        for kind, sent in sorted(kinds.items()):
             reason = ATTACK_REJECT_REASON.get(kind, kind)
             got = counts.get(reason, 0)
             parts.append(f"{name} {kind} {got}/{sent}")

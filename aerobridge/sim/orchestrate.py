@@ -576,9 +576,11 @@ async def run_sim(opts: SimOptions) -> RunResult:
         "link_relay": {
             "forwarded": relay.stats.forwarded,
             "dropped": relay.stats.dropped,
-            # The attack datagrams injected (``link_attack``), by kind, and into which app.
-            "injected": dict(relay.stats.injected),
-            "attacked": sorted("ebs" if x == "a" else "receiver" for x in relay.stats.attacked),
+            # The attack datagrams injected (``link_attack``), by the app attacked and kind.
+            "injected": {
+                ("ebs" if side == "a" else "receiver"): dict(kinds)
+                for side, kinds in sorted(relay.stats.injected.items())
+            },
         }
         if relay is not None
         else None,

@@ -64,8 +64,8 @@ class RelayStats:
     forwarded: int = 0
     dropped: int = 0
     by_direction: dict[str, int] = field(default_factory=dict)
-    injected: Counter[str] = field(default_factory=Counter)  # attack datagrams sent, by kind
-    attacked: set[str] = field(default_factory=set)  # "a" / "b": the apps flooded
+    # Attack datagrams sent, by the side of the app they were sent to ("a" / "b") and kind.
+    injected: dict[str, Counter[str]] = field(default_factory=dict)
 
 
 class _Side(asyncio.DatagramProtocol):
@@ -166,7 +166,7 @@ class LinkRelay:
         """Flood the app on ``side`` ("a" or "b") at ``rate_hz``, the kinds in turn, until
         ``stop_attack``."""
         self.stop_attack(side)
-        self.stats.attacked.add(side)
+        self.stats.injected.setdefault(side, Counter())
         self._attacks[side] = asyncio.get_running_loop().create_task(
             self._flood(side, rate_hz), name=f"link-attack-{side}"
         )
@@ -192,7 +192,7 @@ class LinkRelay:
                 out = self._sides[side].transport if side in self._sides else None
                 if data is not None and out is not None:
                     out.sendto(data, self.addr[side])
-                    self.stats.injected[kind] += 1
+                    self.stats.injected[side][kind] += 1
             await asyncio.sleep(max(0.0, next_t - loop.time()))
 
     def close(self) -> None:

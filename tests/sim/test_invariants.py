@@ -201,7 +201,7 @@ def test_a_flooded_app_must_refuse_each_kind_and_log_counts_not_lines() -> None:
     injected = {"garbage": 100, "unsigned": 100, "bad_signature": 100, "replay": 100}
     attacked = replace(
         r,
-        summary={**r.summary, "link_relay": {"injected": injected, "attacked": ["ebs"]}},
+        summary={**r.summary, "link_relay": {"injected": {"ebs": injected}}},
         ebs_log=[
             _rejected(float(t), malformed=10, unsigned=10, bad_signature=10, replay=10)
             for t in range(10)

@@ -88,7 +88,7 @@ async def test_a_flood_into_the_ebs_is_refused_kind_by_kind_and_genuine_frames_p
         relay.start_attack("a", 2000.0)
         await asyncio.wait_for(app.got.wait(), 10.0)
         relay.stop_attack()
-        injected = Counter(relay.stats.injected)
+        injected = Counter(relay.stats.injected["a"])
         assert set(injected) == set(ATTACK_KINDS) and min(injected.values()) >= 40
         rejects = app.decoder.rejects
         for kind, sent in injected.items():
@@ -96,7 +96,7 @@ async def test_a_flood_into_the_ebs_is_refused_kind_by_kind_and_genuine_frames_p
             assert rejects[ATTACK_REJECT_REASON[kind]] >= sent * 0.9, (kind, sent, rejects)
         # Nothing injected was accepted: the genuine messages, once each, and no more.
         assert sorted(app.accepted) == list(range(100, 120))
-        assert relay.stats.attacked == {"a"}
+        assert set(relay.stats.injected) == {"a"}
     finally:
         relay.close()
         sender.close()
