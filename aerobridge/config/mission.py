@@ -57,6 +57,18 @@ class SafetyConfig(Section):
     keepout_margin_m: float = Field(
         0.05, ge=0, le=5, description="Planner clearance beyond the radius"
     )
+    wander_sigmas: float = Field(
+        4.0,
+        ge=0,
+        le=20,
+        description="At the handoff pose the EBS keeps this many standard deviations of its "
+        "measured wander (its distance to the receiver's axis) clear of the keep-out: while the "
+        "hold wanders more than (handoff separation - keep-out radius) / this, it holds further "
+        "out and does not call the lock (control/wander.py). 0: always the handoff pose",
+    )
+    max_wander_extra_m: float = Field(
+        0.3, ge=0, le=2, description="Held out from the handoff pose by at most this"
+    )
     keepout_lookahead_s: float = Field(
         0.5,
         ge=0.001,

@@ -42,6 +42,7 @@ from aerobridge.control.safety import (
     StepInputs,
     control_step,
 )
+from aerobridge.control.wander import RadialWander, WanderParams
 from aerobridge.flight.api import Vehicle
 from aerobridge.flight.convert import velocity_body_from_ned
 from aerobridge.geometry import Vec3
@@ -55,6 +56,12 @@ from aerobridge.slides import SlideGeometry
 # 0.5 m/s; a tracked one (filter.receiver_accel_std_m_s2 1.0, status at 20 Hz) is near 0.08.
 FEEDFORWARD_MAX_STD_M_S = 0.2
 FEEDFORWARD_MAX_M_S = 0.5  # a hovering receiver drifts slower than this
+
+
+# Held out by less than this counts as at the handoff pose (the lock may be declared).
+WANDER_AT_POSE_M = 0.005
+# Not at the handoff pose for this long: the next hold there is a new approach (control/wander.py).
+WANDER_GAP_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -152,6 +159,13 @@ class SetpointPath:
         self.accel_ff = AccelFeedforward()
         self.ff_filter = FeedforwardFilter()
         self.junction_trim = JunctionTrim()
+        # Held further out than the handoff pose while the hold wanders (control/wander.py).
+        w = cfg.mission.safety
+        self.wander = RadialWander(
+            WanderParams(sigmas=w.wander_sigmas, max_extra_m=w.max_wander_extra_m)
+        )
+        self._held_out_logged = False
+        self._wander_t_s = -math.inf
         self._trim_t_s = -math.inf  # the newest board pose the trim has used
         self._trim_geometry: SlideGeometry | None = None
         self._trim_side: Any = None
@@ -162,6 +176,7 @@ class SetpointPath:
     def reset(self) -> None:
         """A new offboard session: no previous command to rate-limit from, no integral."""
         self.last = VelocityCommand()
+        self.wander.reset()
         self._reset_hold_terms()
         self._lock_since = None
         self.drift_hold.reset()
@@ -365,6 +380,33 @@ class SetpointPath:
             return point_at(p_rec, az, r_hold, float(final[2])), facing
         return final, final_yaw_deg
 
+    def _held_out(self, target: Vec3, p_own: Vec3, p_rec: Vec3, dt_s: float) -> Vec3:
+        """The handoff pose moved out from the receiver's axis by what the measured wander of
+        our distance to it asks for (``control/wander.py``), logged when that changes."""
+        r_now = math.hypot(*(p_own[0:2] - p_rec[0:2]))
+        r_pose = math.hypot(*(target[0:2] - p_rec[0:2]))
+        margin = self.m.handoff.horizontal_separation_m - self.m.safety.keepout_radius_m
+        now = self.clock.now()
+        if now - self._wander_t_s > WANDER_GAP_S:  # a go-round, a glide: approaching afresh
+            self.wander.unsettle()
+        self._wander_t_s = now
+        extra = self.wander.update(r_now, dt_s, margin, r_pose + self.wander.extra_m)
+        out = extra > WANDER_AT_POSE_M
+        if out != self._held_out_logged:
+            self._held_out_logged = out
+            self.log.info(
+                "lock.held_out" if out else "lock.at_pose",
+                extra_m=round(extra, 3),
+                wander_sigma_m=round(self.wander.sigma_m, 4),
+            )
+        radial = target[0:2] - p_rec[0:2]
+        n = math.hypot(float(radial[0]), float(radial[1]))
+        if extra <= 0.0 or n < 1e-6:
+            return target
+        shifted = np.array(target, dtype=np.float64)
+        shifted[0:2] += radial / n * extra
+        return shifted
+
     def _junction_offset(self, side: Any, own_yaw_deg: float, dt_s: float) -> Vec3:
         """The junction trim at the handoff pose, on the newest board pose not yet used (none
         new: the offset is kept)."""
@@ -389,16 +431,20 @@ class SetpointPath:
             est.p_ned_m, est.yaw_deg, replace(self.geometry, side=job.side)
         )
         own = self.own.pose()
+        held_out = False
         if own is not None:
             final = target
             target, yaw = self.staged_target(own.p_ned_m, est.p_ned_m, target, yaw)
             if target is final:
+                target = self._held_out(target, own.p_ned_m, est.p_ned_m, dt_s)
+                held_out = self.wander.extra_m > WANDER_AT_POSE_M
                 target = target + self._junction_offset(job.side, own.yaw_deg, dt_s)
             else:
                 self.junction_trim.reset()
         step = await self.track(target, yaw, dt_s, True, True, True)
         within = (
-            step.error_m <= self.m.lock_tolerance_m
+            not held_out  # a lock further out than the handoff pose hands nothing over
+            and step.error_m <= self.m.lock_tolerance_m
             and abs(step.yaw_error_deg) <= self.m.lock_yaw_tolerance_deg
             and step.decision.action in ("pass", "limited")
         )
