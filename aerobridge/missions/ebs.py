@@ -118,6 +118,16 @@ class EbsMission:
                 fault = own.mode_fault(phase.expected_modes)
                 if fault is not None:
                     return PhaseResult(Outcome.DEACTIVATED, fault)
+            job = ctx.job
+            if (
+                phase.needs_receiver
+                and job is not None
+                and not ctx.link.peer_alive(job.receiver_id)
+            ):
+                return PhaseResult(
+                    Outcome.INTERRUPTED,
+                    Reason("link lost: receiver not heard", AbortReason.PEER_LOST),
+                )
         limit = ctx.m.safety.battery_abort_percent
         if not phase.is_abort and own.in_air() and own.battery_percent() < limit:
             return PhaseResult(

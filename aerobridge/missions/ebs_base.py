@@ -36,6 +36,9 @@ def task_result(task: asyncio.Task[Any] | None) -> PhaseResult | None:
 class EbsPhase(Phase):
     airborne: bool = True  # the vehicle must be armed and in the air throughout
     expected_modes: frozenset[FlightMode] | None = None  # None: any mode will do
+    # On the way to a receiver: it must still be heard (``link.peer_lost_s``), or the EBS would
+    # close in on a drone it can neither agree a handoff with nor hear the status of.
+    needs_receiver: bool = False
 
     def __init__(self, ctx: EbsContext) -> None:
         self.ctx = ctx

@@ -26,6 +26,7 @@ class Lock(EbsPhase):
     has been within tolerance for the configured time."""
 
     name = "lock"
+    needs_receiver = True
     requires_offboard = True
     expected_modes = OFFBOARD_MODES
 
@@ -91,6 +92,11 @@ class Lock(EbsPhase):
             # Round the arc no faster than the yaw can keep the camera on the board (half the
             # lock's yaw-rate limit, at the arc's radius).
             tangential = 0.5 * r_now * math.radians(ctx.m.lock_gains.max_yaw_rate_deg_s)
+            if r_now < ctx.m.ebs.go_round_radius_m - 0.1:
+                # Still inside the arc: out to it at the glide's pace first. At the tangential
+                # cap alone (0.13 m/s at 0.5 m) a receiver wandering at 0.2 m/s came in under
+                # the EBS as it turned (fault suite, link_loss_transit: 0.02 m from its axis).
+                tangential = max(tangential, ctx.m.ebs.glide_speed_m_s)
             decision = (
                 await ctx.setpoints.track(
                     carrot,
@@ -127,6 +133,7 @@ class Reacquire(EbsPhase):
     far a hovering receiver may have drifted meanwhile."""
 
     name = "reacquire"
+    needs_receiver = True
     requires_offboard = True
     expected_modes = OFFBOARD_MODES
     drift_m_s = 0.3  # a GPS-holding receiver's wander (PX4 SIH: 0.2 m/s RMS)

@@ -44,6 +44,7 @@ class WaitRequest(EbsPhase):
 
 class Takeoff(EbsPhase):
     name = "takeoff"
+    needs_receiver = True
     airborne = False  # not yet: checked once the takeoff has completed
 
     def __init__(self, ctx: EbsContext) -> None:
@@ -126,6 +127,7 @@ class Transit(_Waypoints):
     by both drones' GPS uncertainty (height changes on vertical legs only)."""
 
     name = "transit"
+    needs_receiver = True
 
     def __init__(self, ctx: EbsContext) -> None:
         super().__init__(ctx)

@@ -55,13 +55,20 @@ from aerobridge.slides import SlideGeometry
 # Receiver velocity feed-forward only when this well known: an initialising track starts at
 # 0.5 m/s; a tracked one (filter.receiver_accel_std_m_s2 1.0, status at 20 Hz) is near 0.08.
 FEEDFORWARD_MAX_STD_M_S = 0.2
-FEEDFORWARD_MAX_M_S = 0.5  # a hovering receiver drifts slower than this
+# The feed-forward is the receiver's velocity in our dead-reckoned frame: its true drift (0.2 m/s
+# median, 0.41 p95 holding on PX4 SIH) *plus* our own EKF's velocity error (0.36 m/s RMS on SIH,
+# above 0.3 for seconds): a cap at the receiver's drift alone (0.5, before) left the EBS closing
+# on a receiver that came at it while our estimate erred the other way (fault suite,
+# ebs_ir_stuck: 0.35 m/s true, 0.97 m/s in our frame, capped at 0.5: into the column).
+FEEDFORWARD_MAX_M_S = 1.2
 
 
 # Held out by less than this counts as at the handoff pose (the lock may be declared).
 WANDER_AT_POSE_M = 0.005
 # Not at the handoff pose for this long: the next hold there is a new approach (control/wander.py).
 WANDER_GAP_S = 0.5
+# The horizontal leg in to the handoff pose: its carrot at most this inside our radius.
+APPROACH_STEP_M = 0.06
 
 
 @dataclass(frozen=True)
@@ -391,12 +398,16 @@ class SetpointPath:
             self.wander.unsettle()
         self._wander_t_s = now
         extra = self.wander.update(r_now, dt_s, margin, r_pose + self.wander.extra_m)
-        out = extra > WANDER_AT_POSE_M
+        # Coming in (the last, horizontal leg): a carrot at most APPROACH_STEP_M inside our own
+        # radius, so the law never sees the whole leg as one step (at kp 8 a 0.3 m step asked
+        # for 1 m/s, and PX4's 0.4 s lag carried the EBS 10 cm past the pose, into the column).
+        extra = max(extra, r_now - APPROACH_STEP_M - r_pose)
+        out = self.wander.extra_m > WANDER_AT_POSE_M
         if out != self._held_out_logged:
             self._held_out_logged = out
             self.log.info(
                 "lock.held_out" if out else "lock.at_pose",
-                extra_m=round(extra, 3),
+                extra_m=round(self.wander.extra_m, 3),
                 wander_sigma_m=round(self.wander.sigma_m, 4),
             )
         radial = target[0:2] - p_rec[0:2]

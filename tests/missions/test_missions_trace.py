@@ -142,7 +142,10 @@ async def test_nominal_handoff_trace() -> None:
         if e.startswith(("handoff.", "payload.", "request.", "vision.", "lock."))
         and e != "lock.go_round"
         and e != "handoff.gate.waiting"  # as often as the fake world's noise says
+        and e not in ("lock.held_out", "lock.at_pose")  # so is a hold wandering for a while
     ]
+    held = [e for e in events(logs, "ebs") if e in ("lock.held_out", "lock.at_pose")]
+    assert not held or held[-1] == "lock.at_pose"  # at the pose when it locked
     assert ebs_events == [
         "request.received",
         "request.accepted",
@@ -211,6 +214,24 @@ async def _run_abort(world: World, phase: str, action: Callable[[World], None]) 
             "returning",
             "link lost",
         ),
+        # ... and before it: an EBS does not fly on to, or lock onto, a receiver it cannot hear
+        # (the fault suite's link_loss_transit locked and went over the receiver).
+        (
+            "transit",
+            lambda w: w.net.set_down(True),
+            "transit",
+            "interrupted",
+            "landed",  # home is near in this world: the return has landed when the run ends
+            "link lost",
+        ),
+        (
+            "lock",
+            lambda w: w.net.set_down(True),
+            "lock",
+            "interrupted",
+            "returning",
+            "link lost",
+        ),
         # PX4 left offboard by itself (failsafe or pilot): stop commanding.
         (
             "lock",
@@ -262,6 +283,8 @@ async def _run_abort(world: World, phase: str, action: Callable[[World], None]) 
     ],
     ids=[
         "lost_link",
+        "lost_link_in_transit",
+        "lost_link_in_lock",
         "offboard_deactivated",
         "vehicle_lost",
         "battery_low",
@@ -296,11 +319,13 @@ async def test_ebs_abort_paths(
     aborted = next(e for e in logs if e["event"] == "mission.aborted" and e["component"] == "ebs")
     assert reason in aborted["reason"]
     assert world.results["ebs"].safe_state.value == safe_state
-    # The receiver ends holding with its slide closed, whatever broke on the EBS side.
+    # The receiver ends holding with its slide closed, whatever broke on the EBS side (told by
+    # the EBS's abort; with the link down before the handoff it gives up waiting by itself).
+    rx_end = "timeout" if reason == "link lost" and failed_phase != "handoff" else "interrupted"
     assert trace(logs, "receiver") == [
         *sortie("request"),
         ("entered", "hold_for_service"),
-        ("exited", "hold_for_service", "interrupted"),
+        ("exited", "hold_for_service", rx_end),
         ("aborted", "hold_for_service", "holding"),
     ]
     assert world.rec_vehicle.truth.mode is FlightMode.HOLD
@@ -453,7 +478,8 @@ async def test_go_round_when_receiver_turned_never_crosses_keepout() -> None:
     watch.on_phase("transit", turn)
     with capture_logs() as logs:
         await fly(world, watch)
-    assert [e["event"] for e in logs if e["event"].startswith("lock.")] == [
+    lock_events = [e["event"] for e in logs if e["event"].startswith("lock.")]
+    assert [e for e in lock_events if e not in ("lock.held_out", "lock.at_pose")] == [
         "lock.go_round",
         "lock.acquired",
     ]
