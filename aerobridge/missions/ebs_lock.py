@@ -20,6 +20,9 @@ from aerobridge.missions.ebs_setpoints import KeepoutOverride
 from aerobridge.missions.outcomes import SUCCESS, Outcome, PhaseResult, SafeState
 from aerobridge.missions.runner import Phase
 
+# Inside this of the receiver's axis the glide in stops for stale vision.
+GLIDE_BLIND_RADIUS_M = 1.5
+
 
 class Lock(EbsPhase):
     """Fine CMP lock: go round at a safe radius if off-side, then hold the handoff pose until it
@@ -66,11 +69,15 @@ class Lock(EbsPhase):
                 handoff_down,
             )
             # A second-old estimate is good to centimetres (hovering receiver, dead-reckoned
-            # own position), so this leg does not stop for stale vision: it is what brings the
-            # receiver back into view. Lost for longer: re-acquire (above).
+            # own position), so from afar this leg does not stop for stale vision: it is what
+            # brings the receiver back into view. Close in it does (the envelope's retreat): a
+            # glide that went on blind at 0.4 m/s from 0.7 m out crossed 3 cm from the
+            # receiver's axis, 1.7 m above it (fault suite, link_blip_lock). Lost for longer:
+            # re-acquire (above).
+            blind_ok = r_now > GLIDE_BLIND_RADIUS_M
             decision = (
                 await ctx.setpoints.track(
-                    target, bearing_deg(own.p_ned_m, est.p_ned_m), dt_s, False, True
+                    target, bearing_deg(own.p_ned_m, est.p_ned_m), dt_s, not blind_ok, True
                 )
             ).decision
         elif abs(off) > threshold or (self.going_round and abs(off) > threshold / 3):
