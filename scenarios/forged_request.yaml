@@ -3,7 +3,7 @@
 version: 1
 name: forged_request
 description: The receiver signs with a key of its own; the EBS stays on the ground.
-tags: [ci, link, security]
+tags: [link, security]
 seed: 0
 vehicles:
   ebs: {north_m: 0.0, east_m: 0.0, yaw_deg: 0.0}

@@ -4,6 +4,7 @@ tests run one body over both (``NETWORKS``)."""
 
 from __future__ import annotations
 
+import asyncio
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
@@ -15,6 +16,8 @@ from aerobridge.link.memory import MemoryNetwork
 from aerobridge.link.session import LinkSession, WallClock
 from aerobridge.link.signing import SigningState
 from aerobridge.link.transport import Transport, UdpTransport
+from aerobridge.missions.adapters import SessionLink
+from aerobridge.missions.ports import Inbound
 
 KEY = bytes(range(32))
 EBS_ID = 1
@@ -124,3 +127,16 @@ async def session_pair(
         await ebs.close()
         if relay is not None:
             relay.close()
+
+
+async def next_inbound(link: SessionLink, kind: type, timeout_s: float = 5.0) -> Inbound:
+    """The next message of ``kind`` the missions' link delivers (others are skipped)."""
+
+    async def wait() -> Inbound:
+        while True:
+            for inbound in link.poll():
+                if isinstance(inbound.message, kind):
+                    return inbound
+            await asyncio.sleep(0.01)
+
+    return await asyncio.wait_for(wait(), timeout_s)

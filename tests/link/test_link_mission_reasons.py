@@ -32,7 +32,6 @@ from aerobridge.missions.ports import (
     HandoffAbort,
     HandoffCommit,
     HandoffReady,
-    Inbound,
     LinkMessage,
     Reason,
     ReceiverStatus,
@@ -41,7 +40,7 @@ from aerobridge.missions.ports import (
 )
 from aerobridge.missions.receiver import NO_ANSWER, not_ready_reason
 from aerobridge.missions.verification import EbsCapacity, verify_request
-from tests.link.link_harness import EBS_ID, RX_ID, Pair, session_pair
+from tests.link.link_harness import EBS_ID, RX_ID, Pair, next_inbound, session_pair
 
 HERE = GeoPoint(47.397742, 8.545594, 488.0)
 
@@ -61,21 +60,10 @@ async def _links(seed: int) -> AsyncIterator[tuple[SessionLink, SessionLink, Pai
             await ebs.close()
 
 
-async def _next(link: SessionLink, kind: type, timeout_s: float = 5.0) -> Inbound:
-    async def wait() -> Inbound:
-        while True:
-            for inbound in link.poll():
-                if isinstance(inbound.message, kind):
-                    return inbound
-            await asyncio.sleep(0.01)
-
-    return await asyncio.wait_for(wait(), timeout_s)
-
-
 async def _request(ebs: SessionLink, rx: SessionLink, rid: int = 41) -> None:
     """The receiver's request reaches the EBS (binds the request id on both adapters)."""
     await rx.send(EBS_ID, BatteryRequest(rid, HERE, 90.0, 20.0, 3.0))
-    await _next(ebs, BatteryRequest)
+    await next_inbound(ebs, BatteryRequest)
 
 
 def _low_battery_refusal() -> str:
@@ -91,7 +79,7 @@ async def test_a_low_ebs_battery_reaches_the_receiver_as_its_own_reason_not_busy
     async with _links(61) as (ebs, rx, _):
         await _request(ebs, rx)
         await ebs.send(RX_ID, RequestVerdict(41, False, _low_battery_refusal()))
-        verdict = (await _next(rx, RequestVerdict)).message
+        verdict = (await next_inbound(rx, RequestVerdict)).message
         assert isinstance(verdict, RequestVerdict) and not verdict.accepted
         assert verdict.code is RejectReason.EBS_BATTERY_LOW
 
@@ -110,7 +98,7 @@ async def test_timeouts_of_different_causes_stay_distinct_on_the_wire() -> None:
         await _request(ebs, rx)
         for name, reason in causes.items():
             await ebs.send(RX_ID, HandoffAbort(1, reason))
-            abort = (await _next(rx, HandoffAbort)).message
+            abort = (await next_inbound(rx, HandoffAbort)).message
             assert isinstance(abort, HandoffAbort)
             got[name] = abort.code
     assert got == {
@@ -125,7 +113,7 @@ async def test_a_not_ready_answer_carries_its_typed_reason() -> None:
         await _request(ebs, rx)
         why = not_ready_reason(steady=True, closed=True)  # the IR beam is blocked
         await rx.send(EBS_ID, HandoffReady(1, False, why))
-        answer = (await _next(ebs, HandoffReady)).message
+        answer = (await next_inbound(ebs, HandoffReady)).message
         assert isinstance(answer, HandoffReady) and not answer.ready
         assert answer.not_ready is NotReadyReason.IR_BLOCKED
 
@@ -143,13 +131,13 @@ def test_a_reason_given_as_plain_text_is_other_never_a_guess() -> None:
 async def test_wind_side_battery_and_ir_reach_the_ebs() -> None:
     async with _links(64) as (ebs, rx, _):
         await rx.send(EBS_ID, BatteryRequest(42, HERE, 90.0, 20.0, 9.5, "left", 1.2, 2.5))
-        req = (await _next(ebs, BatteryRequest)).message
+        req = (await next_inbound(ebs, BatteryRequest)).message
         assert isinstance(req, BatteryRequest)
         assert req.side == "left"  # float32 on the wire:
         assert (req.wind_m_s, req.h_acc_m, req.v_acc_m) == pytest.approx((9.5, 1.2, 2.5), 1e-6)
         status = ReceiverStatus(HERE, (0.1, 0.0, 0.0), 90.0, True, SlideState.OPEN, True, 18.0)
         await rx.send(EBS_ID, status)
-        seen = await _next(ebs, ReceiverStatus)
+        seen = await next_inbound(ebs, ReceiverStatus)
         got = seen.message
         assert isinstance(got, ReceiverStatus)
         assert got.ir_blocked and got.battery_percent == pytest.approx(18.0)
@@ -164,7 +152,7 @@ async def test_a_receiver_cannot_report_the_ebs_slide_as_its_own() -> None:
         await pair.rx.command(claim, EBS_ID)
         status = ReceiverStatus(HERE, (0.0, 0.0, 0.0), 90.0, True, SlideState.CLOSED, False, 50.0)
         await rx.send(EBS_ID, status)
-        got = (await _next(ebs, ReceiverStatus)).message
+        got = (await next_inbound(ebs, ReceiverStatus)).message
         assert isinstance(got, ReceiverStatus) and got.slide is SlideState.CLOSED
 
 
@@ -175,7 +163,7 @@ async def test_messages_for_another_request_do_not_reach_the_mission() -> None:
         await pair.ebs.command(stray, RX_ID)
         await ebs.send(RX_ID, HandoffAbort(1, Reason("stop", AbortReason.OPERATOR)))  # barrier
         got: list[LinkMessage] = []
-        abort = await _next(rx, HandoffAbort)
+        abort = await next_inbound(rx, HandoffAbort)
         got.append(abort.message)
         await asyncio.sleep(0.2)
         got += [i.message for i in rx.poll() if isinstance(i.message, HandoffAbort)]
@@ -190,13 +178,13 @@ async def test_an_open_time_in_the_past_or_far_ahead_is_refused_not_open_now() -
         for offset_s in (-30.0, 3000.0):
             at = pair.ebs.wall.unix_s() + offset_s
             await pair.ebs.command(wire.HandoffCommit(request_id=41, open_at_unix_s=at), RX_ID)
-            got = (await _next(rx, HandoffAbort)).message
+            got = (await next_inbound(rx, HandoffAbort)).message
             assert isinstance(got, HandoffAbort) and got.code is AbortReason.OPEN_TIME_INVALID
-            told = (await _next(ebs, HandoffAbort)).message
+            told = (await next_inbound(ebs, HandoffAbort)).message
             assert isinstance(told, HandoffAbort) and told.code is AbortReason.OPEN_TIME_INVALID
             assert not any(isinstance(i.message, HandoffCommit) for i in rx.poll())
         await ebs.send(RX_ID, HandoffCommit(1, 1.0))  # a good one still goes through
-        ok = (await _next(rx, HandoffCommit)).message
+        ok = (await next_inbound(rx, HandoffCommit)).message
         assert isinstance(ok, HandoffCommit) and 0.0 < ok.open_in_s <= 1.0
 
 

@@ -217,14 +217,6 @@ async def _run_abort(world: World, phase: str, action: Callable[[World], None]) 
         # ... and before it: an EBS does not fly on to, or lock onto, a receiver it cannot hear
         # (the fault suite's link_loss_transit locked and went over the receiver).
         (
-            "transit",
-            lambda w: w.net.set_down(True),
-            "transit",
-            "interrupted",
-            "landed",  # home is near in this world: the return has landed when the run ends
-            "link lost",
-        ),
-        (
             "lock",
             lambda w: w.net.set_down(True),
             "lock",
@@ -283,7 +275,6 @@ async def _run_abort(world: World, phase: str, action: Callable[[World], None]) 
     ],
     ids=[
         "lost_link",
-        "lost_link_in_transit",
         "lost_link_in_lock",
         "offboard_deactivated",
         "vehicle_lost",

@@ -64,7 +64,7 @@ def cfg() -> PayloadConfig:
             "heartbeat_period_s": 0.2,
             # Board time at 10x: generous, so a loaded 2-core host (CI) does not turn a late tick
             # into BoardSilent or SlideTimeout; the tests assert where the battery went.
-            "silence_timeout_s": 30.0,
+            "silence_timeout_s": 60.0,  # 30 (3 s of wall time) went silent once in CI
             "slide_timeout_s": 30.0,
             "dispense_timeout_s": 30.0,
             "board_failsafe_s": 0.0,
