@@ -34,7 +34,7 @@ async def test_handoff_on_two_px4_sitl(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     result = await run_sim(
         SimOptions(
-            scenario=Scenario(seed=1, timeout_s=240.0),
+            scenario=Scenario(seed=1, timeout_s=300.0),  # it ran 236 s once (2026-12-21)
             run_dir=run_dir,
             free_ports=True,
             html_report=False,
