@@ -24,6 +24,7 @@ SAFE_STATES = {s.value for s in SafeState}
 
 
 @pytest.mark.sitl
+@pytest.mark.timeout(420)  # the scenario's own 300 s, PX4's start and stop
 async def test_handoff_on_two_px4_sitl(tmp_path: Path) -> None:
     try:
         install = find_px4()
