@@ -74,10 +74,10 @@ class Lock(EbsPhase):
             # glide that went on blind at 0.4 m/s from 0.7 m out crossed 3 cm from the
             # receiver's axis, 1.7 m above it (fault suite, link_blip_lock). Lost for longer:
             # re-acquire (above).
-            blind_ok = r_now > GLIDE_BLIND_RADIUS_M
+            vision_required = r_now <= GLIDE_BLIND_RADIUS_M
             decision = (
                 await ctx.setpoints.track(
-                    target, bearing_deg(own.p_ned_m, est.p_ned_m), dt_s, not blind_ok, True
+                    target, bearing_deg(own.p_ned_m, est.p_ned_m), dt_s, vision_required, True
                 )
             ).decision
         elif abs(off) > threshold or (self.going_round and abs(off) > threshold / 3):
