@@ -486,24 +486,34 @@ class MavsdkVehicle:
         with PX4's reasons (its arming checks, unhealthy sensors, its refusal texts).
 
         A disarmed vehicle in another mode is first switched to HOLD: PX4 judges "armable" for
-        the mode it is in, and the flight layer arms in HOLD."""
+        the mode it is in, and the flight layer arms in HOLD. A vehicle already flying (armed
+        and in the air: the companion restarted in flight) needs position and home only: PX4
+        calls a vehicle in LAND or RTL not armable, and it needs no arming."""
         self._require_link("wait_until_ready")
         timeout_s = self.cfg.ready_timeout_s if timeout_s is None else timeout_s
         self._log.info("flight.wait_ready", timeout_s=timeout_s)
         await self._hold_if_disarmed_elsewhere("wait_ready")
+
+        def failures() -> list[str]:
+            out = self.readiness_failures()
+            if self._flying():
+                out = [f for f in out if not f.startswith("not armable")]
+            return out
+
         try:
             await self._wait_for(
-                "wait_ready",
-                lambda: not self.readiness_failures(),
-                lambda: ", ".join(self.readiness_failures()),
-                timeout_s,
+                "wait_ready", lambda: not failures(), lambda: ", ".join(failures()), timeout_s
             )
         except CommandTimeout as err:
             raise NotReady(
-                f"{self.name}: not ready after {timeout_s} s: "
-                + ", ".join(self.readiness_failures())
+                f"{self.name}: not ready after {timeout_s} s: " + ", ".join(failures())
             ) from err
-        self._log.info("flight.ready")
+        self._log.info("flight.ready", flying=self._flying())
+
+    def _flying(self) -> bool:
+        t = self.telemetry
+        armed, in_air = t.armed.sample, t.in_air.sample
+        return bool(armed is not None and armed.value and in_air is not None and in_air.value)
 
     async def _hold_if_disarmed_elsewhere(self, why: str) -> None:
         t = self.telemetry

@@ -6,6 +6,8 @@ import asyncio
 from collections.abc import Coroutine
 from typing import Any
 
+from aerobridge.tasks import cancel_and_wait
+
 
 class TaskOwner:
     """Holds strong references to its tasks; a task that dies with an error is logged, not lost."""
@@ -38,9 +40,6 @@ class TaskOwner:
         return len(self._tasks)
 
     async def cancel_all(self) -> None:
-        tasks = list(self._tasks)
-        for task in tasks:
-            task.cancel()
-        # return_exceptions: the tasks' own cancellations are results here, while a
-        # cancellation of the caller still propagates.
-        await asyncio.gather(*tasks, return_exceptions=True)
+        stuck = await cancel_and_wait(list(self._tasks))
+        if stuck:
+            self._log.error(f"{self._prefix}.not_ending", tasks=[t.get_name() for t in stuck])

@@ -57,6 +57,7 @@ from aerobridge.missions.ports import (
     SlideState,
     VisionUnavailable,
 )
+from aerobridge.tasks import cancel_and_wait
 from aerobridge.vision.errors import VisionError
 from aerobridge.vision.types import BoardPose, Frame
 
@@ -112,12 +113,7 @@ class SessionLink:
         self._reader = asyncio.get_running_loop().create_task(self._read(), name="missions.link")
 
     async def close(self) -> None:
-        tasks = [*self._tasks, *([self._reader] if self._reader else [])]
-        for task in tasks:
-            task.cancel()
-        for task in tasks:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await task
+        await cancel_and_wait([*self._tasks, *([self._reader] if self._reader else [])])
 
     def watch(self, peer_id: int) -> None:
         if self._watched != peer_id:

@@ -18,9 +18,11 @@ from aerobridge.control.search import CameraFootprint
 from aerobridge.flight.api import Vehicle
 from aerobridge.geometry import GeoPoint
 from aerobridge.link.messages import AbortReason
+from aerobridge.missions.ebs_aborts import RESTARTED_REASON, RestartedInAir
 from aerobridge.missions.ebs_base import EbsPhase
 from aerobridge.missions.ebs_context import VISION_TASK, EbsContext
 from aerobridge.missions.ebs_handoff import BackOff, Handoff
+from aerobridge.missions.ebs_journal import SortieJournal
 from aerobridge.missions.ebs_lock import Lock, Reacquire
 from aerobridge.missions.ebs_phases import Return, Takeoff, Transit, WaitRequest
 from aerobridge.missions.ebs_search import Acquire
@@ -67,11 +69,15 @@ class EbsMission:
         clock: Clock,
         status: StatusTextSink | None = None,
         footprint: CameraFootprint | None = None,
+        journal: SortieJournal | None = None,
     ) -> None:
         """``footprint``: what the camera sees, for the search (default: from the built-in
-        calibration and the configured mount)."""
+        calibration and the configured mount). ``journal``: where the current job is kept for
+        a restart in flight (default: nowhere)."""
         fp = footprint or camera_footprint(cfg, CameraCalibration.default())
         self.ctx = EbsContext(cfg, vehicle, poses, link, payload, clock, fp)
+        if journal is not None:
+            self.ctx.desk.journal = journal
         self.runner = Runner(
             clock, self.ctx.period_s, self._monitor, self._tick, status, component="ebs"
         )
@@ -164,6 +170,7 @@ class EbsMission:
                 return Transit(ctx)
             return Return(ctx)
         if isinstance(phase, Return):
+            ctx.desk.journal.end()  # landed home: nobody to leave safely on a restart
             if self._sorties_left is not None:
                 self._sorties_left -= 1
                 if self._sorties_left <= 0:
@@ -181,11 +188,12 @@ class EbsMission:
         return Reacquire(self.ctx)
 
     async def _wait_origin(self) -> None:
-        """Local NED is anchored at the vehicle's home; wait (on the clock) until it is known."""
-        own = self.ctx.own
+        """Local NED is anchored at the vehicle's home; wait (on the clock) until it is known,
+        and whether the vehicle is in the air (a restart in flight starts differently)."""
+        own, v = self.ctx.own, self.ctx.vehicle
         for _ in range(int(self.ctx.cfg.flight.ready_timeout_s / 0.1)):
-            home = self.ctx.vehicle.home()
-            if home is not None:
+            home = v.home()
+            if home is not None and v.in_air() is not None:
                 h = home.value
                 own.origin = GeoPoint(h.lat_deg, h.lon_deg, h.alt_amsl_m)
                 return
@@ -201,9 +209,15 @@ class EbsMission:
                 "mission.aborted", phase="start", reason="no home position", safe_state="landed"
             )
             return MissionResult(False, SafeState.LANDED, "no home position")
-        vision = ctx.spawn(ctx.tracker.vision_loop(), name=VISION_TASK)
+        ctx.spawn(ctx.tracker.vision_loop(), name=VISION_TASK)
         try:
             self._reacquires = 0
+            if ctx.own.in_air():
+                # Started with the vehicle flying (a crash, a restart): not ours to serve
+                # with; take it home round the receiver the journal names (docs/safety.md).
+                cause = PhaseResult(Outcome.INTERRUPTED, RESTARTED_REASON)
+                state = await self.runner.abort(RestartedInAir(ctx), cause)
+                return MissionResult(False, state, cause.reason)
             result = await self.runner.run(
                 WaitRequest(ctx), self._successor, lambda: SafeState.LANDED, self._recover
             )
@@ -211,9 +225,6 @@ class EbsMission:
                 await ctx.desk.release_queue(result.reason)
             return result
         finally:
-            vision.cancel()
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await vision
-            await ctx.cancel_tasks()
+            await ctx.cancel_tasks()  # the vision loop among them
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await ctx.poses.close()

@@ -5,7 +5,9 @@ up and radially away to a point clear of the keep-out, the receiver is told; the
 into HOLD. Then ``AbortReturn`` (or hold clear, by config) asks for RTL and waits until the
 vehicle is really airborne in RTL before it reports ``returning`` (PX4 accepts RTL on the
 ground). A vehicle that the autopilot took over (offboard lost, failsafe, stale telemetry) is
-left to the autopilot: ``autopilot``.
+left to the autopilot: ``autopilot``. An application started with the vehicle already flying
+(a crash and restart mid-sortie: ``RestartedInAir``) takes it home the same way, round the
+receiver its journal names.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import asyncio
 from aerobridge.control.approach import Waypoint, backoff_point
 from aerobridge.flight.types import FlightMode
 from aerobridge.geometry import Vec3
+from aerobridge.link.messages import AbortReason
 from aerobridge.missions.ebs_base import (
     OFFBOARD_MODES,
     EbsPhase,
@@ -22,11 +25,13 @@ from aerobridge.missions.ebs_base import (
     receiver_gps_ned_m,
 )
 from aerobridge.missions.ebs_context import EbsContext
+from aerobridge.missions.ebs_journal import JournalError
 from aerobridge.missions.outcomes import SUCCESS, Outcome, PhaseResult, SafeState
-from aerobridge.missions.ports import HandoffAbort
+from aerobridge.missions.ports import HandoffAbort, Reason
 from aerobridge.missions.runner import Phase
 
 ABORT_RETURN_TIMEOUT_S = 10.0  # RTL engaged and seen in telemetry within this
+RESTARTED_REASON = Reason("application restarted in flight", AbortReason.VEHICLE)
 
 
 class AbortBackOff(EbsPhase):
@@ -178,3 +183,41 @@ async def abort_near_receiver(ctx: EbsContext, result: PhaseResult) -> SafeState
         return SafeState.LANDED
     # The autopilot took over (failsafe, pilot) or is out of reach: stop commanding.
     return SafeState.AUTOPILOT
+
+
+class RestartedInAir(EbsPhase):
+    """The application started with the vehicle already flying: it crashed or was restarted
+    mid-sortie, and the autopilot flew meanwhile (PX4's offboard-loss failsafe lands it where
+    it is, beside the receiver). Nothing of the sortie is known but the journal: close the
+    slide, tell the journal's receiver the handoff is off, then go home round it
+    (``AbortReturn``: departure legs, RTL confirmed airborne). The runner enters it through
+    ``Runner.abort``: it is the abort of a sortie this process never flew."""
+
+    name = "restarted_in_air"
+    is_abort = True
+    airborne = False
+
+    async def abort(self, result: PhaseResult) -> SafeState | Phase:
+        ctx = self.ctx
+        own = ctx.own
+        try:
+            record = ctx.desk.journal.read()
+        except JournalError as err:
+            ctx.log.error("mission.journal.invalid", error=str(err))
+            record = None
+        ctx.log.warning(
+            "mission.restarted_in_air",
+            mode=own.mode().value,
+            receiver=None if record is None else record.receiver_id,
+            handoff_id=None if record is None else record.handoff_id,
+        )
+        await ctx.close_slide()
+        if not own.telemetry_fresh():
+            return SafeState.AUTOPILOT
+        if not own.in_air():
+            return SafeState.LANDED
+        if record is None:
+            return AbortReturn(ctx)
+        await ctx.desk.send(record.receiver_id, HandoffAbort(record.handoff_id, result.reason))
+        ctx.log.info("handoff.aborted", receiver=record.receiver_id, reason=result.reason)
+        return AbortReturn(ctx, own.ned(record.receiver_position))

@@ -12,7 +12,6 @@ local NED, the slide). It holds no mission state of its own beyond the stop requ
 from __future__ import annotations
 
 import asyncio
-import contextlib
 from collections.abc import Coroutine
 from typing import Any
 
@@ -30,6 +29,7 @@ from aerobridge.missions.ebs_setpoints import SetpointPath
 from aerobridge.missions.ebs_state import OwnState
 from aerobridge.missions.ebs_tracker import ReceiverTracker, camera_mount
 from aerobridge.missions.ports import MissionLink, PayloadFault, PayloadPort, PoseSource, SlideState
+from aerobridge.tasks import cancel_and_wait
 
 VISION_TASK = "vision"
 
@@ -104,11 +104,9 @@ class EbsContext:
 
     async def cancel_tasks(self, keep_vision: bool = False) -> None:
         tasks = [t for t in self._tasks if not (keep_vision and t.get_name() == VISION_TASK)]
-        for task in tasks:
-            task.cancel()
-        for task in tasks:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await task
+        stuck = await cancel_and_wait(tasks)
+        if stuck:
+            self.log.error("mission.tasks_not_ending", tasks=[t.get_name() for t in stuck])
 
     # --- shared actions -----------------------------------------------------------------------
 

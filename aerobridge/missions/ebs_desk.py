@@ -18,6 +18,7 @@ from aerobridge.clock import Clock
 from aerobridge.config import AppConfig
 from aerobridge.control.search import GpsUncertainty
 from aerobridge.geometry import HandoffSide, Vec3
+from aerobridge.missions.ebs_journal import SortieJournal, SortieRecord
 from aerobridge.missions.ebs_state import OwnState
 from aerobridge.missions.ebs_tracker import ReceiverTracker
 from aerobridge.missions.ports import (
@@ -73,6 +74,8 @@ class RequestDesk:
         self.deliveries_total = 0
         self._next_handoff_id = 1
         self._t_heartbeat = -float("inf")
+        # Whom we serve, on disk for a restart in flight (set by the service; none in tests).
+        self.journal = SortieJournal(None)
 
     async def send(self, peer_id: int, message: LinkMessage) -> None:
         try:
@@ -91,7 +94,18 @@ class RequestDesk:
         """The next queued receiver becomes the current job; False if none is waiting."""
         if not self.queue:
             return False
-        self.job = self.queue.popleft()
+        job = self.job = self.queue.popleft()
+        p = job.request.position
+        self.journal.begin(
+            SortieRecord(
+                receiver_id=job.receiver_id,
+                handoff_id=job.handoff_id,
+                request_id=job.request.request_id,
+                lat_deg=p.lat_deg,
+                lon_deg=p.lon_deg,
+                alt_amsl_m=p.alt_amsl_m,
+            )
+        )
         return True
 
     def finish_job(self, p_receiver_ned_m: Vec3) -> None:

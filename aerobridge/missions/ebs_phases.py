@@ -32,6 +32,8 @@ class WaitRequest(EbsPhase):
         self.airborne = ctx.own.in_air()
 
     async def entry(self) -> PhaseResult | None:
+        if not self.airborne:
+            self.ctx.desk.journal.end()  # on the ground: no receiver to leave safely any more
         await self.ctx.desk.refresh_magazine(self.ctx.payload)
         return None
 

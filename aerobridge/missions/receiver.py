@@ -13,7 +13,6 @@ under way it closes its slide and holds.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import math
 import secrets
 from collections import deque
@@ -56,6 +55,7 @@ from aerobridge.missions.ports import (
     StatusTextSink,
 )
 from aerobridge.missions.runner import Phase, Runner
+from aerobridge.tasks import cancel_and_wait
 
 # The EBS never answered the request: it is out of reach (not a step of the handoff timing out).
 NO_ANSWER = Reason("no answer from the EBS", AbortReason.PEER_LOST)
@@ -107,10 +107,9 @@ class ReceiverContext:
         return task
 
     async def cancel_tasks(self) -> None:
-        for task in list(self._tasks):
-            task.cancel()
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await task
+        stuck = await cancel_and_wait(list(self._tasks))
+        if stuck:
+            self.log.error("mission.tasks_not_ending", tasks=[t.get_name() for t in stuck])
 
     def mode(self) -> FlightMode:
         s = self.vehicle.flight_mode()

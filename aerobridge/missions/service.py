@@ -20,6 +20,7 @@ from aerobridge.link.factory import build_session
 from aerobridge.log import get_logger
 from aerobridge.missions.adapters import LocalisedCamera, PayloadBoard, SessionLink
 from aerobridge.missions.ebs import EbsMission, camera_footprint
+from aerobridge.missions.ebs_journal import SortieJournal, journal_path
 from aerobridge.missions.outcomes import MissionResult
 from aerobridge.missions.receiver import ReceiverMission
 from aerobridge.vision.board import Board, load_board
@@ -95,6 +96,7 @@ async def run_ebs_service(
             clock,
             status=vehicle,
             footprint=camera_footprint(cfg, calib, board),
+            journal=SortieJournal(journal_path(cfg.link.state_file)),
         )
         log.info("ebs.service.started", system_id=cfg.mission.system_id)
         with _stop_on_signals(mission.request_stop):

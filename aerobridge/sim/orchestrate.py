@@ -49,6 +49,7 @@ from aerobridge.report.html import write_report, write_summary
 from aerobridge.report.summary import ABORTED_EVENT, COMPLETED_EVENT, load_sources
 from aerobridge.sim import dynamics as dyn
 from aerobridge.sim import world_outcome as wo
+from aerobridge.sim.app_processes import AppProcesses
 from aerobridge.sim.camera_server import (
     MavlinkPoseSource,
     PoseSource,
@@ -190,6 +191,7 @@ async def run_sim(opts: SimOptions) -> RunResult:
     stop_world = asyncio.Event()
     tasks: list[asyncio.Task[Any]] = []
     procs: dict[str, asyncio.subprocess.Process] = {}
+    apps: AppProcesses | None = None
     world: World | None = None
     camera: SimCameraServer | None = None
     camera_truth: dict[str, Any] = {}
@@ -392,9 +394,20 @@ async def run_sim(opts: SimOptions) -> RunResult:
         # 5. faults, apps, supervision
         t_run0 = time.monotonic()
         sim_at_apps0 = world.t_sim_s if world is not None else 0.0
+        builder = opts.app_commands or default_app_commands
+        ebs_cmd, rec_cmd = builder(ebs_cfg, rec_cfg, ctx)
+        # The PX4 setting is the orchestrator's, not the apps' (their config loader takes
+        # AEROBRIDGE_* as config overrides and warns about it).
+        env = {
+            **{k: v for k, v in os.environ.items() if not k.startswith(PX4_SITL_ENV)},
+            "PYTHONUNBUFFERED": "1",
+        }
+        apps = AppProcesses({"ebs": ebs_cmd, "receiver": rec_cmd}, env, run_dir)
+        procs = apps.procs
         scheduler = FaultScheduler(
             sc.faults,
             FaultTargets(
+                apps=apps if opts.launch_apps else None,
                 camera=camera.faults,
                 relay=relay,
                 world=world,
@@ -406,21 +419,8 @@ async def run_sim(opts: SimOptions) -> RunResult:
         )
         tails = {"ebs": LogTail(run_dir / "ebs"), "receiver": LogTail(run_dir / "receiver")}
         if opts.launch_apps:
-            builder = opts.app_commands or default_app_commands
-            ebs_cmd, rec_cmd = builder(ebs_cfg, rec_cfg, ctx)
-            # The PX4 setting is the orchestrator's, not the apps' (their config loader takes
-            # AEROBRIDGE_* as config overrides and warns about it).
-            env = {
-                **{k: v for k, v in os.environ.items() if not k.startswith(PX4_SITL_ENV)},
-                "PYTHONUNBUFFERED": "1",
-            }
-            for name, cmd in (("ebs", ebs_cmd), ("receiver", rec_cmd)):
-                out = (run_dir / f"{name}.out").open("wb")
-                procs[name] = await asyncio.create_subprocess_exec(
-                    *cmd, stdout=out, stderr=asyncio.subprocess.STDOUT, env=env, cwd=run_dir
-                )
-                out.close()
-                _log.info("sim.process.started", name=name, pid=procs[name].pid, cmd=cmd)
+            for name in ("ebs", "receiver"):
+                await apps.start(name)
         phases_now: dict[str, str] = {}  # for display (also the link's own phases)
         mission_phase: dict[str, str] = {}  # the missions' phases only
         first_entry: dict[str, float] = {}
@@ -451,11 +451,11 @@ async def run_sim(opts: SimOptions) -> RunResult:
             if now - last_progress >= 0.5:
                 last_progress = now
                 say(progress_line(t_run, phases_now, world, pose_source))
-            running = [n for n, p in procs.items() if p.returncode is None]
-            if opts.launch_apps and not running:
+            running = apps.running()
+            if opts.launch_apps and not running and not apps.pending():
                 break
-            for name, proc in procs.items():
-                if proc.returncode is not None:
+            for name in procs:
+                if apps.exited(name):  # a killed app to be restarted has not finished
                     finished.setdefault(name, now)
             if opts.launch_apps and opts.until == "clear":
                 state = wo.EndState(
@@ -487,6 +487,7 @@ async def run_sim(opts: SimOptions) -> RunResult:
         if any(p.returncode is None and n not in finished for n, p in procs.items()):
             t_stop = time.monotonic()
         t_before_stop = time.monotonic()
+        await apps.settle()
         await stop_processes(procs, ended=set(finished), exit_wait_s=EXIT_WAIT_S)
         timing["stop_s"] = time.monotonic() - t_before_stop
         exit_codes = {name: proc.returncode for name, proc in procs.items()}
@@ -573,6 +574,10 @@ async def run_sim(opts: SimOptions) -> RunResult:
         "camera_errors": camera_truth,
         "batteries": batteries,
         "exit_codes": exit_codes,
+        # The apps killed (``app_kill``) and started, by name: a restart is a second start.
+        "processes": {"kills": dict(apps.kills), "starts": dict(apps.starts)}
+        if apps is not None
+        else None,
         "link_relay": {
             "forwarded": relay.stats.forwarded,
             "dropped": relay.stats.dropped,

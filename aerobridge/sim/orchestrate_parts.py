@@ -337,5 +337,6 @@ def clear_previous_run(run_dir: Path) -> None:
         "receiver.out",
         "summary.json",
         "index.html",
+        "ebs-sortie.json",  # the EBS's journal: a restart must not find the last run's job
     ):
         (run_dir / stale).unlink(missing_ok=True)

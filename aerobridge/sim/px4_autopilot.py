@@ -212,6 +212,23 @@ class Autopilot:
         elif mode == Px4Mode.OFFBOARD:
             st.pending_offboard_since_s = None
 
+    def _offboard_lost(self, t_s: float) -> None:
+        """PX4 v1.16's offboard-loss failsafe, COM_OBL_RC_ACT: 3 Return, 5 Hold, 4 Land. Its
+        default 0 (Position) and 1-2 (Altitude, Manual) need RC, which a companion-only vehicle
+        lacks: PX4 falls back to landing where it is (SIH, measured: "Failsafe activated",
+        "Landing at current position", docs/sitl.md)."""
+        act = int(self.params.get("COM_OBL_RC_ACT"))
+        self._say(4, "Failsafe activated")
+        if act == 3:
+            self._say(6, "Returning to launch")
+            self._enter(Px4Mode.RTL, t_s)
+        elif act == 5:
+            self._say(6, "Holding position")
+            self._enter(Px4Mode.HOLD, t_s)
+        else:
+            self._say(6, "Landing at current position")
+            self._enter(Px4Mode.LAND, t_s)
+
     def _stream_alive(self, t_s: float) -> bool:
         times = self.state.setpoint_times_s
         if not times or t_s - times[-1] > 0.5:
@@ -465,10 +482,7 @@ class Autopilot:
         if st.mode == Px4Mode.OFFBOARD and st.armed:  # PX4's failsafes act only when armed
             last = st.setpoint_times_s[-1] if st.setpoint_times_s else -math.inf
             if t_s - last > self.params.get("COM_OF_LOSS_T"):
-                # PX4 runs COM_OBL_RC_ACT; its default (position mode) needs RC, which a
-                # companion-only vehicle lacks, so it degrades to Hold: we go straight to Hold.
-                self._say(4, "Failsafe: offboard lost, switching to Hold")
-                self._enter(Px4Mode.HOLD, t_s)
+                self._offboard_lost(t_s)
 
         if not st.armed:
             return DynamicsInput(np.zeros(3), 0.0, thrust_on=False)

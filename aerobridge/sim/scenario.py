@@ -242,6 +242,14 @@ class LinkAttack(_Fault):
     )
 
 
+class AppKill(_Fault):
+    """The application killed (SIGKILL, as a crash) when the fault starts and started again,
+    with the same config and data folder, when it ends (``duration_s``; none: for good)."""
+
+    kind: Literal["app_kill"]
+    target: Target = "ebs"
+
+
 class ReceiverDrift(_Fault):
     kind: Literal["receiver_drift"]
     north_m_s: float = 0.0
@@ -259,6 +267,7 @@ Fault = Annotated[
     | PayloadFault
     | VehicleLinkDrop
     | LinkAttack
+    | AppKill
     | ReceiverDrift,
     Field(discriminator="kind"),
 ]

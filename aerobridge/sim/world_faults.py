@@ -26,6 +26,11 @@ class FaultVehicle(Protocol):
     def gps_glitch(self, offset_ned_m: Any) -> None: ...
 
 
+class FaultApps(Protocol):
+    def kill(self, name: str) -> None: ...
+    def restart(self, name: str) -> None: ...
+
+
 class FaultBoard(Protocol):
     def inject(self, name: str) -> None: ...
     def clear_fault(self, name: str) -> None: ...
@@ -35,6 +40,7 @@ class FaultBoard(Protocol):
 class FaultTargets:
     """What faults act on; a missing target (external vehicles) skips its faults with a warning."""
 
+    apps: FaultApps | None = None  # the applications' processes
     camera: Any | None = None  # CameraFaults
     relay: Any | None = None  # LinkRelay
     world: Any | None = None  # World
@@ -133,6 +139,11 @@ class FaultScheduler:
                 board.inject(f.fault)
             else:
                 board.clear_fault(f.fault)
+        elif isinstance(f, sc.AppKill) and tg.apps is not None:
+            if on:
+                tg.apps.kill(f.target)
+            else:
+                tg.apps.restart(f.target)
         elif isinstance(f, sc.ReceiverDrift) and "receiver" in tg.vehicles:
             # A drifting position estimate makes the holding vehicle drift the other way for
             # real: the reported position walks by -v*t, so the true one walks by +v*t.

@@ -7,7 +7,8 @@ The apps cannot tell it from a radio: they see real datagrams on real sockets.
 It is also the adversary on that radio (``start_attack``): a flood into one app, sent from the
 port that app hears its peer on (a spoofed source address: the worst case, the app cannot filter
 it by address), of four kinds in turn: line garbage, the peer's genuine frames stripped of their
-signature, with one signature byte flipped, and re-sent verbatim (a replay of a recent frame).
+signature, with one signature byte flipped, and re-sent verbatim (a replay of a recent frame, or
+of one of the conversation's first: the request itself, replayed after a restart).
 What was injected is counted per kind (``RelayStats.injected``) so the suite can hold the app's
 own reject counts against it.
 """
@@ -33,6 +34,7 @@ ATTACK_REJECT_REASON = {
 ATTACK_KINDS = tuple(ATTACK_REJECT_REASON)
 _SIGNATURE_LEN = 13
 _RECENT_FRAMES = 64  # genuine frames kept per direction, to replay or forge from
+_FIRST_FRAMES = 8  # and the first ones (the request), which the recent ones soon push out
 
 
 def unsigned_copy(frame: bytes) -> bytes | None:
@@ -97,6 +99,7 @@ class LinkRelay:
             "a": deque(maxlen=_RECENT_FRAMES),
             "b": deque(maxlen=_RECENT_FRAMES),
         }
+        self._first: dict[str, list[bytes]] = {"a": [], "b": []}
         self._attacks: dict[str, asyncio.Task[None]] = {}
 
     async def start(self, host: str = "127.0.0.1") -> tuple[int, int]:
@@ -134,6 +137,8 @@ class LinkRelay:
         self.stats.forwarded += 1
         self.stats.by_direction[direction] = self.stats.by_direction.get(direction, 0) + 1
         self._recent[other].append(data)
+        if len(self._first[other]) < _FIRST_FRAMES:
+            self._first[other].append(data)
         out = self._sides[other].transport
         if out is None:
             return
@@ -153,7 +158,8 @@ class LinkRelay:
             return None
         genuine = recent[self._rng.randrange(len(recent))]
         if kind == "replay":
-            return genuine
+            first = self._first[side]
+            return first[self._rng.randrange(len(first))] if self._rng.random() < 0.5 else genuine
         if len(genuine) <= _SIGNATURE_LEN + 12:
             return None
         if kind == "bad_signature":

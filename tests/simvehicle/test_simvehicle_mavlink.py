@@ -218,12 +218,13 @@ async def test_offboard_needs_a_setpoint_stream_and_is_left_after_com_of_loss_t(
         await task
         loop = asyncio.get_running_loop()
         t_stop = loop.time()
-        await until(lambda: vehicle.truth.mode == Px4Mode.HOLD, "offboard loss -> hold")
+        # PX4 v1.16 without RC (COM_OBL_RC_ACT 0): lands where it is.
+        await until(lambda: vehicle.truth.mode == Px4Mode.LAND, "offboard loss -> land")
         assert loop.time() - t_stop > 0.7  # COM_OF_LOSS_T is 1 s: not before
-        text = await g.expect(q, "STATUSTEXT", lambda m: "offboard" in m.text.lower())
-        assert "Hold" in text.text
-        await g.expect(q, "HEARTBEAT", lambda m: m.custom_mode == HOLD)
-    await until(lambda: float(np.linalg.norm(vehicle.truth.v_ned_m_s)) < 0.15, "stopped")
+        await g.expect(q, "STATUSTEXT", lambda m: m.text == "Failsafe activated")
+        await g.expect(q, "STATUSTEXT", lambda m: "Landing at current position" in m.text)
+        await g.expect(q, "HEARTBEAT", lambda m: m.custom_mode == Px4Mode.LAND.custom_mode)
+    await until(lambda: float(np.linalg.norm(vehicle.truth.v_ned_m_s[:2])) < 0.15, "stopped")
 
 
 def sent_before(msgs: list[Any], next_seq: int) -> bool:

@@ -227,21 +227,38 @@ def test_offboard_ned_velocity_with_absolute_yaw() -> None:
     assert v.truth.yaw_deg == pytest.approx(-45.0, abs=1.0)
 
 
-def test_offboard_loss_after_com_of_loss_t_goes_to_hold_and_stops() -> None:
-    v = airborne(make())
+@pytest.mark.parametrize(
+    ("act", "want"),
+    [(0, Px4Mode.LAND), (3, Px4Mode.RTL), (4, Px4Mode.LAND), (5, Px4Mode.HOLD)],
+)
+def test_offboard_loss_after_com_of_loss_t_runs_com_obl_rc_act(act: int, want: Px4Mode) -> None:
+    # PX4 v1.16 (SIH, measured): the default 0 (Position) needs RC, so a companion-only vehicle
+    # lands where it is; 3 returns, 5 holds.
+    v = airborne(make(COM_OBL_RC_ACT=float(act)))
+    z0 = float(v.truth.p_ned_m[2])
     stream(v, 0.3, FRAME_BODY_NED, MASK_VEL_YAWRATE, (0.0, 0.0, 0.0))
     assert v.autopilot.set_mode(v.sim_time_s(), Px4Mode.OFFBOARD) == ACCEPTED
     stream(v, 2.0, FRAME_BODY_NED, MASK_VEL_YAWRATE, (2.0, 0.0, 0.0))
+    v.autopilot.status_texts.clear()
     run(v, 0.9)
     assert mode(v) == Px4Mode.OFFBOARD  # still flying the last setpoint
     run(v, 0.2)
-    assert mode(v) == Px4Mode.HOLD
+    assert mode(v) == want
+    texts = [t for _, t in v.autopilot.status_texts]
+    assert texts[0] == "Failsafe activated", texts
     v_north = []
     for _ in range(round(4.0 / DT)):
         v.step(DT)
         v_north.append(float(v.truth.v_ned_m_s[0]))
-    assert np.linalg.norm(v.truth.v_ned_m_s) < 0.1
     assert min(v_north) > -0.2  # brakes to a stop ahead; does not fly back to the switch point
+    if want == Px4Mode.HOLD:
+        assert np.linalg.norm(v.truth.v_ned_m_s) < 0.1
+    elif want == Px4Mode.LAND:
+        assert "Landing at current position" in texts
+        assert float(v.truth.p_ned_m[2]) > z0 + 1.0  # descending where it is
+        assert np.linalg.norm(v.truth.v_ned_m_s[:2]) < 0.1
+    else:
+        assert float(v.truth.p_ned_m[2]) < z0 - 0.5  # RTL climbs first
 
 
 def test_hold_in_gusty_wind_shows_small_real_errors() -> None:
