@@ -136,6 +136,10 @@ class SessionLink:
         items, self._inbox = self._inbox, []
         return items
 
+    def resume(self, peer_id: int, request_id: int) -> None:
+        self.watch(peer_id)
+        self._request_id[peer_id] = request_id
+
     def peer_alive(self, peer_id: int) -> bool:
         age = self.session.health(peer_id).age_s
         return age is not None and age <= self.peer_lost_s

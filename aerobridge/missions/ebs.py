@@ -217,6 +217,7 @@ class EbsMission:
                 # with; take it home round the receiver the journal names (docs/safety.md).
                 cause = PhaseResult(Outcome.INTERRUPTED, RESTARTED_REASON)
                 state = await self.runner.abort(RestartedInAir(ctx), cause)
+                await ctx.desk.release_queue(cause.reason)  # asked meanwhile: not served
                 return MissionResult(False, state, cause.reason)
             result = await self.runner.run(
                 WaitRequest(ctx), self._successor, lambda: SafeState.LANDED, self._recover

@@ -27,11 +27,12 @@ from aerobridge.missions.ebs_base import (
 from aerobridge.missions.ebs_context import EbsContext
 from aerobridge.missions.ebs_journal import JournalError
 from aerobridge.missions.outcomes import SUCCESS, Outcome, PhaseResult, SafeState
-from aerobridge.missions.ports import HandoffAbort, Reason
+from aerobridge.missions.ports import HandoffAbort, Reason, ReceiverStatus
 from aerobridge.missions.runner import Phase
 
 ABORT_RETURN_TIMEOUT_S = 10.0  # RTL engaged and seen in telemetry within this
 RESTARTED_REASON = Reason("application restarted in flight", AbortReason.VEHICLE)
+RESTART_STATUS_WAIT_S = 1.0  # for the receiver's status (5 Hz while it waits for service)
 
 
 class AbortBackOff(EbsPhase):
@@ -218,6 +219,26 @@ class RestartedInAir(EbsPhase):
             return SafeState.LANDED
         if record is None:
             return AbortReturn(ctx)
+        ctx.link.resume(record.receiver_id, record.request_id)
+        # Where the receiver is now (its status stream) beats where it asked from.
+        status = await self._status_of(record.receiver_id)
+        where = record.receiver_position if status is None else status.position
         await ctx.desk.send(record.receiver_id, HandoffAbort(record.handoff_id, result.reason))
-        ctx.log.info("handoff.aborted", receiver=record.receiver_id, reason=result.reason)
-        return AbortReturn(ctx, own.ned(record.receiver_position))
+        ctx.log.info(
+            "handoff.aborted",
+            receiver=record.receiver_id,
+            reason=result.reason,
+            receiver_from="status" if status is not None else "journal",
+        )
+        return AbortReturn(ctx, own.ned(where))
+
+    async def _status_of(self, receiver_id: int) -> ReceiverStatus | None:
+        ctx = self.ctx
+        t0 = ctx.clock.now()
+        while ctx.clock.now() - t0 < RESTART_STATUS_WAIT_S:
+            await ctx.desk.poll(ctx.clock.now(), self.name)
+            status = ctx.tracker.status_of(receiver_id)
+            if status is not None:
+                return status
+            await ctx.clock.sleep(ctx.period_s)
+        return None

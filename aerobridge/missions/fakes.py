@@ -81,6 +81,9 @@ class FakeLinkEndpoint:
             self._heard[m.inbound.sender_id] = m.t_deliver_s
         return [m.inbound for m in ready]
 
+    def resume(self, peer_id: int, request_id: int) -> None:
+        """Nothing to bind: the fake network carries the missions' messages as they are."""
+
     def peer_alive(self, peer_id: int) -> bool:
         t = self._heard.get(peer_id)
         return t is not None and self.net.clock.now() - t <= self.net.peer_lost_s

@@ -222,6 +222,11 @@ class MissionLink(Protocol):
         """Heard from ``peer_id`` within the link's peer-lost time."""
         ...
 
+    def resume(self, peer_id: int, request_id: int) -> None:
+        """Take up the conversation with ``peer_id`` about its request ``request_id`` without
+        having heard it (a restarted EBS, from its journal): what is sent is bound to it."""
+        ...
+
 
 # --- payload, vision, ground station -----------------------------------------------------------
 

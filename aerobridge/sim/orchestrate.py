@@ -465,7 +465,7 @@ async def run_sim(opts: SimOptions) -> RunResult:
                     ebs_clear=_ebs_clear(world, ebs_home_ne),
                     ebs_in_air=world is None or bool(world.vehicles["ebs"].truth.in_air),
                 )
-                if wo.handoff_over(state):
+                if wo.handoff_over(state) and not scheduler.pending():
                     say("handoff over and the EBS clear of the receiver: stopping the apps")
                     break
             elif opts.launch_apps and "ebs" in finished and "receiver" in finished:

@@ -99,6 +99,18 @@ class FaultScheduler:
                 elif isinstance(slot.fault, sc.ReceiverDrift):
                     self._apply(slot.fault, True, t_s - slot.start_s)
 
+    def pending(self) -> bool:
+        """A fault still to come or still on, of those due at a time (a phase that never comes
+        holds nothing up): the run is not over before its faults have had their turn."""
+        for slot in self.slots:
+            if slot.done:
+                continue
+            if slot.active and slot.fault.duration_s is not None:
+                return True
+            if not slot.active and slot.fault.when.at_s is not None:
+                return True
+        return False
+
     def _note(self, kind: str, state: str, **fields: Any) -> None:
         _log.info("sim.fault." + state, kind=kind, **fields)
         if self.on_event is not None:

@@ -195,3 +195,25 @@ def test_a_reason_keeps_its_code_through_copies() -> None:
         assert clone.code is RejectReason.NO_BATTERY
     result = copy.deepcopy(PhaseResult(Outcome.LOST, "marker lost before lock"))
     assert HandoffAbort(1, result.reason).code is AbortReason.VISION_LOST
+
+
+async def test_a_restarted_ebs_reaches_the_receiver_only_once_it_resumes_the_request() -> None:
+    """A restarted EBS has a fresh adapter that never heard the request: what it sends is bound
+    to no request and the receiver drops it, unless it resumes the request its journal names."""
+    async with _links(67) as (ebs, rx, pair):
+        await _request(ebs, rx, rid=77)
+        again = SessionLink(pair.ebs, MonotonicClock(), peer_lost_s=pair.cfg.peer_lost_s)
+        await again.start()
+        try:
+            stop = Reason("application restarted in flight", AbortReason.VEHICLE)
+            await again.send(RX_ID, HandoffAbort(1, stop))  # bound to no request: dropped
+            again.resume(RX_ID, 77)
+            await again.send(RX_ID, HandoffAbort(1, stop))
+            abort = (await next_inbound(rx, HandoffAbort)).message
+            assert isinstance(abort, HandoffAbort) and abort.code is AbortReason.VEHICLE
+            await asyncio.sleep(0.2)
+            later = [i.message for i in rx.poll() if isinstance(i.message, HandoffAbort)]
+            assert later == []  # the unbound one never arrived
+            assert rx.ignored["other_request"] >= 1
+        finally:
+            await again.close()

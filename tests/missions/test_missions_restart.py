@@ -95,6 +95,8 @@ async def test_restarted_in_the_air_it_releases_the_receiver_and_goes_home_round
     assert world.ebs_vehicle.truth.in_air
     restarted = [e for e in logs if e["event"] == "mission.restarted_in_air"]
     assert restarted and restarted[0]["receiver"] == 2 and restarted[0]["mode"] == "land"
+    told = [e for e in logs if e["event"] == "handoff.aborted"]
+    assert told and told[0]["receiver_from"] == "status"  # where it is now, not where it asked
     # The receiver was told at once (not left waiting for its 900 s service timeout).
     assert rec.safe_state is SafeState.HOLDING and "restarted in flight" in rec.reason, rec
     assert world.ebs_payload.slide_state() is SlideState.CLOSED

@@ -86,6 +86,40 @@ def test_faults_start_and_end_by_time_and_phase() -> None:
     assert np.all(rec.glitch == 0.0)
 
 
+class _Apps:
+    def __init__(self) -> None:
+        self.calls: list[tuple[str, str]] = []
+
+    def kill(self, name: str) -> None:
+        self.calls.append(("kill", name))
+
+    def restart(self, name: str) -> None:
+        self.calls.append(("restart", name))
+
+
+def test_app_kill_kills_then_restarts_and_the_run_waits_for_its_faults() -> None:
+    sc = parse_scenario(
+        {
+            "faults": [
+                {"kind": "app_kill", "target": "ebs", "when": {"at_s": 1.0}, "duration_s": 4.0},
+                {"kind": "app_kill", "target": "receiver", "when": {"on_phase": "handoff"}},
+            ]
+        }
+    )
+    apps = _Apps()
+    sched = FaultScheduler(sc.faults, FaultTargets(apps=apps))
+    sched.update(0.5, {})
+    assert apps.calls == [] and sched.pending()  # due at 1 s: the run is not over
+    sched.update(1.0, {})
+    assert apps.calls == [("kill", "ebs")] and sched.pending()  # down until 5 s
+    sched.update(5.0, {})
+    assert apps.calls == [("kill", "ebs"), ("restart", "ebs")]
+    # A phase that never comes holds nothing up; once it comes, a kill for good is not "on".
+    assert not sched.pending()
+    sched.update(6.0, {"handoff": 5.5})
+    assert apps.calls[-1] == ("kill", "receiver") and not sched.pending()
+
+
 def test_fault_without_target_is_skipped() -> None:
     sc = parse_scenario({"faults": [{"kind": "gust", "when": {"at_s": 0}, "speed_m_s": 5}]})
     sched = FaultScheduler(sc.faults, FaultTargets())

@@ -250,7 +250,8 @@ def test_offboard_loss_after_com_of_loss_t_runs_com_obl_rc_act(act: int, want: P
     for _ in range(round(4.0 / DT)):
         v.step(DT)
         v_north.append(float(v.truth.v_ned_m_s[0]))
-    assert min(v_north) > -0.2  # brakes to a stop ahead; does not fly back to the switch point
+    if want != Px4Mode.RTL:  # (RTL flies home, which is behind)
+        assert min(v_north) > -0.2  # brakes to a stop ahead; not back to the switch point
     if want == Px4Mode.HOLD:
         assert np.linalg.norm(v.truth.v_ned_m_s) < 0.1
     elif want == Px4Mode.LAND:
