@@ -3,7 +3,9 @@
 One ``task.cancel()`` is not always enough on Python 3.10-3.11: ``asyncio.wait_for`` returns the
 inner result and drops a cancellation that lands while the inner awaitable completes (fixed in
 3.12, CPython gh-86296). A camera read under ``wait_for`` at 30 frames a second hit that window
-often enough that an EBS whose mission had ended sat for 25 s until the simulator killed it.
+often enough that an EBS whose mission had ended sat until the simulator killed it (9 of 38
+runs of the suite of 2026-12-21 exited -9, 20-30 s after their mission ended). Measured on 3.11.7 with a reader looping on
+``wait_for`` over a busy stream (``tests/test_tasks.py``'s loop): one cancel lost in 90 of 200.
 """
 
 from __future__ import annotations
