@@ -23,9 +23,18 @@ from aerobridge.sim.scenario import Scenario
 SAFE_STATES = {s.value for s in SafeState}
 
 
+# The lock's budget here: issue 10's target (locked within 15 s of acquiring the board) three
+# times over, not the field default of 90 s; the suite's 20 minutes on 2 cores cannot spend
+# 2-3 minutes on a lock that does not converge (on PX4 it has not yet: docs/control.md). The
+# apps take it as a config override from the environment, as an integrator's would.
+LOCK_BUDGET = {"AEROBRIDGE__MISSION__TIMEOUTS__LOCK_S": "45"}
+
+
 @pytest.mark.sitl
 @pytest.mark.timeout(420)  # the scenario's own 300 s, PX4's start and stop
-async def test_handoff_on_two_px4_sitl(tmp_path: Path) -> None:
+async def test_handoff_on_two_px4_sitl(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    for name, value in LOCK_BUDGET.items():
+        monkeypatch.setenv(name, value)
     try:
         install = find_px4()
     except Px4NotFound as err:
