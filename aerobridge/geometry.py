@@ -9,14 +9,17 @@ Frames (named in variables when it matters):
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import numpy.typing as npt
 import pymap3d
-from scipy.spatial.transform import Rotation
+
+if TYPE_CHECKING:
+    from scipy.spatial.transform import Rotation
 
 Vec3 = npt.NDArray[np.float64]
 Mat3 = npt.NDArray[np.float64]
@@ -72,9 +75,18 @@ def geodetic_from_ned(p_ned_m: Vec3, origin: GeoPoint) -> GeoPoint:
     return GeoPoint(float(lat), float(lon), float(alt))
 
 
+@functools.cache
+def _rotation() -> type[Rotation]:
+    """scipy's Rotation, imported on first use: scipy.spatial is a third of every command's
+    start-up (0.36 s of 1.5 s), and most commands never rotate anything."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
+
+
 def R_ned_body(roll_deg: float, pitch_deg: float, yaw_deg: float) -> Mat3:
     """Rotation taking body-FRD vectors to NED (aerospace ZYX Euler angles)."""
-    rot = Rotation.from_euler("ZYX", [yaw_deg, pitch_deg, roll_deg], degrees=True)
+    rot = _rotation().from_euler("ZYX", [yaw_deg, pitch_deg, roll_deg], degrees=True)
     return np.asarray(rot.as_matrix(), dtype=np.float64)
 
 
@@ -86,7 +98,7 @@ def R_body_cam(pitch_down_deg: float, yaw_deg: float = 0.0) -> Mat3:
     # Columns: the camera axes expressed in body FRD, before pitching.
     r_level = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
     # Pitching the nose down is a negative rotation about body y (right) in FRD.
-    r_mount = Rotation.from_euler("ZY", [yaw_deg, -pitch_down_deg], degrees=True).as_matrix()
+    r_mount = _rotation().from_euler("ZY", [yaw_deg, -pitch_down_deg], degrees=True).as_matrix()
     return np.asarray(r_mount @ r_level, dtype=np.float64)
 
 

@@ -44,8 +44,16 @@ SITL_URL_ENV = "AEROBRIDGE_PX4_SITL_URL"
 TAKEOFF_ALT_M = 2.0
 PX4_INSTANCES = (0, 1, 2, 3)  # the test suite's share of PX4 SITL instances on a shared host
 
-# Short flights on both targets: RTL returns at a few metres instead of climbing to 30 m.
-FAST_PX4_PARAMS = {"RTL_RETURN_ALT": 3.0, "RTL_DESCEND_ALT": 3.0}
+# Short flights on both targets (PX4's own parameters, so PX4 and the simulator stay alike): RTL
+# returns at a few metres instead of climbing to 30 m; take-off and landing at a brisker pace
+# and the disarm after landing sooner than PX4's defaults (1.5 m/s, 0.7 m/s, 2 s).
+FAST_PX4_PARAMS = {
+    "RTL_RETURN_ALT": 3.0,
+    "RTL_DESCEND_ALT": 3.0,
+    "MPC_TKO_SPEED": 2.5,
+    "MPC_LAND_SPEED": 1.2,
+    "COM_DISARM_LAND": 0.5,
+}
 
 
 @dataclass
