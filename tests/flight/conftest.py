@@ -46,13 +46,13 @@ PX4_INSTANCES = (0, 1, 2, 3)  # the test suite's share of PX4 SITL instances on 
 
 # Short flights on both targets (PX4's own parameters, so PX4 and the simulator stay alike): RTL
 # returns at a few metres instead of climbing to 30 m; take-off and landing at a brisker pace
-# and the disarm after landing sooner than PX4's defaults (1.5 m/s, 0.7 m/s, 2 s).
+# than PX4's defaults (1.5 m/s, 0.7 m/s). The disarm after landing keeps PX4's 2 s: at 0.5 s
+# PX4 disarmed before it reported the landing (a test checks that order).
 FAST_PX4_PARAMS = {
     "RTL_RETURN_ALT": 3.0,
     "RTL_DESCEND_ALT": 3.0,
     "MPC_TKO_SPEED": 2.5,
     "MPC_LAND_SPEED": 1.2,
-    "COM_DISARM_LAND": 0.5,
 }
 
 

@@ -2,7 +2,9 @@
 driver, joined by the world's slide physics. The battery lands only where the two drones' true
 poses put the slide ends inside the capture envelope; the ledger always balances.
 
-Board, driver and world share a 10x clock, so the ~5 s cycle takes about half a second."""
+Board, driver and world share a 4x clock, so the ~5 s cycle takes about 1.3 s (at 10x a host
+stall of a second or two was 10-20 s of board time: "board silent", a dispense that never saw its
+battery leave; two of this file's tests failed so in two full-suite runs of 2026-12-21)."""
 
 from __future__ import annotations
 
@@ -28,7 +30,7 @@ from aerobridge.sim.world import World
 from aerobridge.sim.world_battery import BatteryHandoff, conservation
 
 pytestmark = pytest.mark.timeout(60)
-SPEED = 10.0
+SPEED = 4.0
 WAIT_S = 20.0
 
 
@@ -57,14 +59,14 @@ class Parked:
 def cfg() -> PayloadConfig:
     return PayloadConfig.model_validate(
         {
-            # 3 s of board time is 0.3 s of wall time per try at 10x: a loaded host answers in
-            # time (0.2 s, 20 ms of wall time, timed out once in CI as "board silent").
+            # 3 s of board time is 0.75 s of wall time per try at 4x: a loaded host answers in
+            # time (0.2 s, 50 ms of wall time, timed out once in CI at 10x as "board silent").
             "response_timeout_s": 3.0,
             "retries": 5,
             "heartbeat_period_s": 0.2,
-            # Board time at 10x: generous, so a loaded 2-core host (CI) does not turn a late tick
+            # Board time at 4x: generous, so a loaded 2-core host (CI) does not turn a late tick
             # into BoardSilent or SlideTimeout; the tests assert where the battery went.
-            "silence_timeout_s": 60.0,  # 30 (3 s of wall time) went silent once in CI
+            "silence_timeout_s": 60.0,  # 15 s of wall time (30 at 10x went silent once in CI)
             "slide_timeout_s": 30.0,
             "dispense_timeout_s": 30.0,
             "board_failsafe_s": 0.0,
@@ -137,7 +139,7 @@ async def _hand_over(r: Rig, receiver_opens: bool = True) -> None:
 
 async def test_at_the_handoff_pose_the_battery_arrives_and_the_ir_sees_it(rig: Rig) -> None:
     await asyncio.wait_for(_hand_over(rig), WAIT_S)
-    # Board time: 30 s is 3 s of wall time at 10x, room for a loaded host (it arrives in ~0.4 s).
+    # Board time: 30 s is 7.5 s of wall time at 4x, room for a loaded host (it arrives in ~1 s).
     await asyncio.wait_for(rig.rx.wait_battery_arrived(timeout_s=30.0), WAIT_S)
     assert rig.rx.ir_battery_present
     acc = rig.account()
