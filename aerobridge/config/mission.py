@@ -468,6 +468,15 @@ class ReceiverMissionConfig(Section):
     service_timeout_s: float = Field(
         900.0, ge=0.001, le=7200, description="Accepted -> handoff done"
     )
+    ebs_silence_s: float = Field(
+        10.0,
+        ge=0.001,
+        le=3600,
+        description="Waiting for the EBS to come: give it up (close the slide, hold) when it "
+        "is not heard this long (the EBS gives up a receiver it does not hear after "
+        "link.peer_lost_s; a crashed or unreachable EBS would leave us waiting the whole "
+        "service_timeout_s)",
+    )
     after_handoff: Literal["hold", "return"] = Field("hold", description="Then hold or RTL")
 
 

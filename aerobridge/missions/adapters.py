@@ -141,8 +141,11 @@ class SessionLink:
         self._request_id[peer_id] = request_id
 
     def peer_alive(self, peer_id: int) -> bool:
-        age = self.session.health(peer_id).age_s
+        age = self.peer_silent_s(peer_id)
         return age is not None and age <= self.peer_lost_s
+
+    def peer_silent_s(self, peer_id: int) -> float | None:
+        return self.session.health(peer_id).age_s
 
     def _command(self, peer_id: int, msg: wire.LinkMessage) -> None:
         async def run() -> None:

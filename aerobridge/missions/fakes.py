@@ -75,18 +75,29 @@ class FakeLinkEndpoint:
 
     def poll(self) -> list[Inbound]:
         now = self.net.clock.now()
+        if not self.net.down and not self.closed:
+            # The real session's keep-alive: a live process answers its peers' pings (every
+            # 0.5 s), so while it polls its link the others hear it, messages or not.
+            for other in self.net.endpoints.values():
+                if other is not self:
+                    other._heard[self.system_id] = now
         ready = sorted(m for m in self._queue if m.t_deliver_s <= now)
         self._queue = [m for m in self._queue if m.t_deliver_s > now]
         for m in ready:
-            self._heard[m.inbound.sender_id] = m.t_deliver_s
+            sender = m.inbound.sender_id
+            self._heard[sender] = max(self._heard.get(sender, m.t_deliver_s), m.t_deliver_s)
         return [m.inbound for m in ready]
 
     def resume(self, peer_id: int, request_id: int) -> None:
         """Nothing to bind: the fake network carries the missions' messages as they are."""
 
     def peer_alive(self, peer_id: int) -> bool:
+        age = self.peer_silent_s(peer_id)
+        return age is not None and age <= self.net.peer_lost_s
+
+    def peer_silent_s(self, peer_id: int) -> float | None:
         t = self._heard.get(peer_id)
-        return t is not None and self.net.clock.now() - t <= self.net.peer_lost_s
+        return None if t is None else self.net.clock.now() - t
 
 
 # --- payload ---------------------------------------------------------------------------------

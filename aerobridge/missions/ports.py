@@ -222,6 +222,10 @@ class MissionLink(Protocol):
         """Heard from ``peer_id`` within the link's peer-lost time."""
         ...
 
+    def peer_silent_s(self, peer_id: int) -> float | None:
+        """Seconds since ``peer_id`` was last heard (None: never)."""
+        ...
+
     def resume(self, peer_id: int, request_id: int) -> None:
         """Take up the conversation with ``peer_id`` about its request ``request_id`` without
         having heard it (a restarted EBS, from its journal): what is sent is bound to it."""

@@ -282,6 +282,7 @@ class HoldForService(Phase):
         self.t_state = self.ctx.clock.now()
 
     async def entry(self) -> PhaseResult | None:
+        self.t_state = self.ctx.clock.now()
         await self.ctx.vehicle.hold()
         self.ctx.streaming = True
         return None
@@ -297,6 +298,18 @@ class HoldForService(Phase):
         in_handoff = self.state not in ("waiting", "received_closed")
         if in_handoff and not ctx.link.peer_alive(ctx.ebs_id):
             return PhaseResult(Outcome.INTERRUPTED, "link lost: EBS not heard during the handoff")
+        if self.state == "waiting":
+            silent = ctx.link.peer_silent_s(ctx.ebs_id)
+            if silent is None:
+                silent = now_s - self.t_state
+            if silent > ctx.r.ebs_silence_s:
+                return PhaseResult(
+                    Outcome.INTERRUPTED,
+                    Reason(
+                        f"link lost: EBS not heard for {silent:.0f} s while waiting for it",
+                        AbortReason.PEER_LOST,
+                    ),
+                )
         while ctx.inbox:
             msg = ctx.inbox.popleft().message
             if isinstance(msg, HandoffAbort):

@@ -140,3 +140,19 @@ async def test_a_sortie_that_lands_home_leaves_no_journal(tmp_path: Path) -> Non
     await fly(world)
     assert world.results["ebs"].safe_state is SafeState.LANDED
     assert journal.read() is None
+
+
+async def test_an_ebs_that_dies_for_good_is_given_up_by_the_waiting_receiver(
+    tmp_path: Path,
+) -> None:
+    """No restart: the receiver, waiting for an EBS it no longer hears, closes its slide and
+    holds after ``receiver.ebs_silence_s`` (it used to wait its whole 900 s service timeout)."""
+    world = make_world(seed=5)
+    journal = SortieJournal(journal_path(tmp_path / "link-state.json"))
+    receiver = await _crash_in_the_lock(world, journal)
+    t_dead = world.clock.now() - 2.0  # the crash, before the restart delay
+    rec = await asyncio.wait_for(receiver, 120.0)
+    limit = world.receiver.ctx.r.ebs_silence_s
+    assert rec.safe_state is SafeState.HOLDING and "EBS not heard" in rec.reason, rec
+    assert world.clock.now() - t_dead < limit + 2.0
+    assert world.rec_payload.slide_state() is SlideState.CLOSED
