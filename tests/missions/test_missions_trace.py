@@ -311,14 +311,19 @@ async def test_ebs_abort_paths(
     assert reason in aborted["reason"]
     assert world.results["ebs"].safe_state.value == safe_state
     # The receiver ends holding with its slide closed, whatever broke on the EBS side (told by
-    # the EBS's abort; with the link down before the handoff it gives up waiting by itself).
-    rx_end = "timeout" if reason == "link lost" and failed_phase != "handoff" else "interrupted"
+    # the EBS's abort; with the link down before the handoff it gives the silent EBS up after
+    # receiver.ebs_silence_s: it used to wait out its 900 s service timeout).
     assert trace(logs, "receiver") == [
         *sortie("request"),
         ("entered", "hold_for_service"),
-        ("exited", "hold_for_service", rx_end),
+        ("exited", "hold_for_service", "interrupted"),
         ("aborted", "hold_for_service", "holding"),
     ]
+    if reason == "link lost" and failed_phase != "handoff":
+        rx = next(
+            e for e in logs if e["event"] == "mission.aborted" and e["component"] == "receiver"
+        )
+        assert "EBS not heard" in rx["reason"], rx
     assert world.rec_vehicle.truth.mode is FlightMode.HOLD
     if safe_state == "returning":
         assert world.ebs_vehicle.truth.mode is FlightMode.RETURN_TO_LAUNCH
