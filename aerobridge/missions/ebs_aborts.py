@@ -32,7 +32,7 @@ from aerobridge.missions.runner import Phase
 
 ABORT_RETURN_TIMEOUT_S = 10.0  # RTL engaged and seen in telemetry within this
 RESTARTED_REASON = Reason("application restarted in flight", AbortReason.VEHICLE)
-RESTART_STATUS_WAIT_S = 1.0  # for the receiver's status (5 Hz while it waits for service)
+RESTART_STATUS_WAIT_S = 1.0  # for the receiver's status (streamed while it waits for service)
 
 
 class AbortBackOff(EbsPhase):
