@@ -8,7 +8,14 @@ from pathlib import Path
 import typer
 
 from aerobridge.cli.apps import ebs_app
-from aerobridge.cli.common import ConfigOption, fail, finite, load_config_or_exit, setup_logging
+from aerobridge.cli.common import (
+    ConfigOption,
+    fail,
+    finite,
+    load_config_or_exit,
+    setup_logging,
+    warn,
+)
 
 # The mission modules import every subsystem (MAVSDK, OpenCV, serial, the link); they are
 # imported inside the commands so `aerobridge --help` and the other commands never pay for them.
@@ -32,12 +39,18 @@ def run(
     from aerobridge.flight.errors import FlightError
     from aerobridge.hw.errors import PayloadError
     from aerobridge.link.errors import LinkError
-    from aerobridge.missions.service import run_ebs_service
+    from aerobridge.missions.service import check_vision_inputs, run_ebs_service
     from aerobridge.vision.errors import VisionError
 
     cfg = load_config_or_exit(config)
     log_path = setup_logging(cfg, "ebs")
     typer.echo(f"flight log: {log_path}", err=True)
+    try:
+        note = asyncio.run(check_vision_inputs(cfg))
+    except VisionError as err:  # a file or a calibration that cannot be flown: before arming
+        fail(f"{type(err).__name__}: {err}", code=2)
+    if note is not None:
+        warn(note)
     try:
         result = asyncio.run(run_ebs_service(cfg, sorties))
     except (FlightError, PayloadError, LinkError, VisionError) as err:

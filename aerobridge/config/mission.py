@@ -477,6 +477,13 @@ class ReceiverMissionConfig(Section):
         "link.peer_lost_s; a crashed or unreachable EBS would leave us waiting the whole "
         "service_timeout_s)",
     )
+    takeover_grace_s: float = Field(
+        1.0,
+        ge=0.05,
+        le=60,
+        description="Served, the autopilot out of HOLD this long means it took over (a battery "
+        "or other failsafe, the pilot): stop, tell the EBS, leave the vehicle to it",
+    )
     after_handoff: Literal["hold", "return"] = Field("hold", description="Then hold or RTL")
 
 

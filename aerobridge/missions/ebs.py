@@ -134,10 +134,30 @@ class EbsMission:
                     Outcome.INTERRUPTED,
                     Reason("link lost: receiver not heard", AbortReason.PEER_LOST),
                 )
+        if isinstance(phase, EbsPhase) and phase.serves_receiver and ctx.job is not None:
+            ended = self._receiver_gone(ctx.job.receiver_id)
+            if ended is not None:
+                return ended
         limit = ctx.m.safety.battery_abort_percent
         if not phase.is_abort and own.in_air() and own.battery_percent() < limit:
             return PhaseResult(
                 Outcome.INTERRUPTED, f"battery low: {own.battery_percent():.0f} % < {limit:.0f} %"
+            )
+        return None
+
+    def _receiver_gone(self, receiver_id: int) -> PhaseResult | None:
+        """The receiver gave the service up (its abort; its own code goes back with ours), or
+        its status says it is no longer in the air."""
+        ctx = self.ctx
+        gave_up = ctx.desk.receiver_abort
+        if gave_up is not None:
+            return PhaseResult(
+                Outcome.INTERRUPTED, Reason(f"receiver aborted: {gave_up.reason}", gave_up.code)
+            )
+        status = ctx.tracker.status_of(receiver_id)
+        if status is not None and not status.airborne:
+            return PhaseResult(
+                Outcome.INTERRUPTED, Reason("receiver no longer in the air", AbortReason.POSITION)
             )
         return None
 

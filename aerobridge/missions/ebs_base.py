@@ -39,6 +39,9 @@ class EbsPhase(Phase):
     # On the way to a receiver: it must still be heard (``link.peer_lost_s``), or the EBS would
     # close in on a drone it can neither agree a handoff with nor hear the status of.
     needs_receiver: bool = False
+    # Closing in on or serving a receiver: its abort, or its status saying it is no longer in
+    # the air (its own failsafe is landing it), ends the phase: never follow it down.
+    serves_receiver: bool = False
 
     def __init__(self, ctx: EbsContext) -> None:
         self.ctx = ctx

@@ -69,6 +69,7 @@ class RequestDesk:
         self.job: ServiceJob | None = None
         self.last_receiver_ned_m: Vec3 | None = None  # the last receiver served (the way home)
         self.inbox: list[Inbound] = []
+        self.receiver_abort: HandoffAbort | None = None  # the current job's receiver gave up
         self.magazine: tuple[bool, ...] = ()
         self.deliveries_sortie = 0
         self.deliveries_total = 0
@@ -95,6 +96,7 @@ class RequestDesk:
         if not self.queue:
             return False
         job = self.job = self.queue.popleft()
+        self.receiver_abort = None
         p = job.request.position
         self.journal.begin(
             SortieRecord(
@@ -112,6 +114,7 @@ class RequestDesk:
         """The job is done (or given up): remember where its receiver was."""
         self.last_receiver_ned_m = p_receiver_ned_m
         self.job = None
+        self.receiver_abort = None
 
     async def poll(self, now: float, phase_name: str) -> None:
         """Once per tick: everything received, the job's status fused, the heartbeat."""
@@ -141,6 +144,8 @@ class RequestDesk:
         elif isinstance(msg, ReceiverStatus):
             self.tracker.on_status(inbound.sender_id, msg, inbound.t_rx_s)
         elif self.job is not None and inbound.sender_id == self.job.receiver_id:
+            if isinstance(msg, HandoffAbort):
+                self.receiver_abort = msg
             self.inbox.append(inbound)
 
     def _promised(self) -> int:

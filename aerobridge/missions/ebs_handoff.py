@@ -52,6 +52,7 @@ class HandoffStage(str, enum.Enum):
 
 class Handoff(EbsPhase):
     name = "handoff"
+    serves_receiver = True
     requires_offboard = True
     expected_modes = OFFBOARD_MODES
 

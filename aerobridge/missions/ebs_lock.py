@@ -29,6 +29,7 @@ class Lock(EbsPhase):
     has been within tolerance for the configured time."""
 
     name = "lock"
+    serves_receiver = True
     needs_receiver = True
     requires_offboard = True
     expected_modes = OFFBOARD_MODES
@@ -140,6 +141,7 @@ class Reacquire(EbsPhase):
     far a hovering receiver may have drifted meanwhile."""
 
     name = "reacquire"
+    serves_receiver = True
     needs_receiver = True
     requires_offboard = True
     expected_modes = OFFBOARD_MODES

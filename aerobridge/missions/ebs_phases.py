@@ -46,6 +46,7 @@ class WaitRequest(EbsPhase):
 
 class Takeoff(EbsPhase):
     name = "takeoff"
+    serves_receiver = True
     needs_receiver = True
     airborne = False  # not yet: checked once the takeoff has completed
 
@@ -129,6 +130,7 @@ class Transit(_Waypoints):
     by both drones' GPS uncertainty (height changes on vertical legs only)."""
 
     name = "transit"
+    serves_receiver = True
     needs_receiver = True
 
     def __init__(self, ctx: EbsContext) -> None:

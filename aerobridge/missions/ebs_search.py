@@ -26,6 +26,7 @@ class Acquire(EbsPhase):
     is confirmed, or in ``search exhausted`` (a timeout: back off and return)."""
 
     name = "acquire"
+    serves_receiver = True
     needs_receiver = True
     requires_offboard = True
     expected_modes = OFFBOARD_MODES

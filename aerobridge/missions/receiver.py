@@ -98,6 +98,7 @@ class ReceiverContext:
         self.stop_reason: str | None = None
         self._t_status = -math.inf
         self._unsteady_at = clock.now()
+        self._t_in_hold = clock.now()  # last seen in HOLD (or commanded there)
         self._tasks: set[asyncio.Task[Any]] = set()
 
     def spawn(self, coro: Coroutine[Any, Any, Any]) -> asyncio.Task[Any]:
@@ -124,6 +125,22 @@ class ReceiverContext:
     def airborne(self) -> bool:
         armed, in_air = self.vehicle.armed(), self.vehicle.in_air()
         return bool(armed and armed.value and in_air and in_air.value)
+
+    def commanded_hold(self) -> None:
+        self._t_in_hold = self.clock.now()
+
+    def takeover(self, now_s: float) -> str | None:
+        """Why the autopilot, not we, flies the vehicle now (out of HOLD for longer than the
+        grace, or no longer in the air), or None."""
+        if not self.airborne():
+            return "vehicle no longer in the air"
+        mode = self.mode()
+        if mode is FlightMode.HOLD:
+            self._t_in_hold = now_s
+            return None
+        if now_s - self._t_in_hold > self.r.takeover_grace_s:
+            return f"autopilot took over: {mode.value}"
+        return None
 
     def steady_s(self) -> float:
         """How long the receiver has been holding steadily."""
@@ -182,7 +199,9 @@ class ReceiverContext:
                 self._t_status = now
                 await self.send(status)
 
-    async def close_and_hold(self) -> SafeState:
+    async def close_and_hold(self, hold: bool = True) -> SafeState:
+        """Close the slide, then hold; ``hold=False`` (the autopilot took over): leave the
+        vehicle to it, a HOLD now would fight its failsafe."""
         await self.cancel_tasks()
         try:
             if self.payload.slide_state() is not SlideState.CLOSED:
@@ -190,7 +209,7 @@ class ReceiverContext:
             self.log.info("payload.slide.closed")
         except PayloadFault as err:
             self.log.error("payload.slide.close_failed", error=str(err))
-        if not self.telemetry_fresh():
+        if not hold or not self.telemetry_fresh():
             return SafeState.AUTOPILOT
         await self.vehicle.hold()
         return SafeState.HOLDING
@@ -276,6 +295,7 @@ class HoldForService(Phase):
         self.t_state = 0.0
         self.t_open = math.inf
         self.task: asyncio.Task[Any] | None = None
+        self.ebs_aborted = False
 
     def _to(self, state: str) -> None:
         self.state = state
@@ -284,6 +304,7 @@ class HoldForService(Phase):
     async def entry(self) -> PhaseResult | None:
         self.t_state = self.ctx.clock.now()
         await self.ctx.vehicle.hold()
+        self.ctx.commanded_hold()
         self.ctx.streaming = True
         return None
 
@@ -295,6 +316,9 @@ class HoldForService(Phase):
 
     async def step(self, now_s: float, dt_s: float) -> PhaseResult | None:
         ctx = self.ctx
+        took_over = ctx.takeover(now_s)
+        if took_over is not None:
+            return PhaseResult(Outcome.DEACTIVATED, Reason(took_over, AbortReason.AUTOPILOT))
         in_handoff = self.state not in ("waiting", "received_closed")
         if in_handoff and not ctx.link.peer_alive(ctx.ebs_id):
             return PhaseResult(Outcome.INTERRUPTED, "link lost: EBS not heard during the handoff")
@@ -313,6 +337,7 @@ class HoldForService(Phase):
         while ctx.inbox:
             msg = ctx.inbox.popleft().message
             if isinstance(msg, HandoffAbort):
+                self.ebs_aborted = True
                 return PhaseResult(Outcome.INTERRUPTED, f"EBS aborted: {msg.reason}")
             if isinstance(msg, HandoffPrepare) and self.state == "waiting":
                 self.handoff_id = msg.handoff_id
@@ -367,7 +392,11 @@ class HoldForService(Phase):
         return None
 
     async def abort(self, result: PhaseResult) -> SafeState:
-        return await self.ctx.close_and_hold()
+        """Tell the EBS (unless it was the one to abort) before closing: it is close by and
+        must back off now, not when our status stops or says we are landing."""
+        if not self.ebs_aborted:
+            await self.ctx.send(HandoffAbort(self.handoff_id, result.reason))
+        return await self.ctx.close_and_hold(hold=result.outcome is not Outcome.DEACTIVATED)
 
 
 class Resume(Phase):

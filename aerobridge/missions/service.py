@@ -25,6 +25,7 @@ from aerobridge.missions.outcomes import MissionResult
 from aerobridge.missions.receiver import ReceiverMission
 from aerobridge.vision.board import Board, load_board
 from aerobridge.vision.calibration import CameraCalibration, load_calibration
+from aerobridge.vision.errors import VisionError
 from aerobridge.vision.pipeline import BoardLocaliser
 from aerobridge.vision.sources import open_source
 
@@ -41,6 +42,26 @@ def _board_and_calibration(cfg: AppConfig) -> tuple[Board, CameraCalibration]:
         else CameraCalibration.default()
     )
     return board, calib
+
+
+async def check_vision_inputs(cfg: AppConfig, frame_timeout_s: float = 5.0) -> str | None:
+    """Before anything connects or arms: the board and calibration files load (``BoardError``,
+    ``CalibrationError``), and the camera's first frame has the calibrated size (a calibration
+    of another camera or mode is ``CalibrationError``). A camera that gives no frame in time is
+    not refused here (the mission's vision watches it, and a service may start before its
+    camera): the warning is returned."""
+    _board, calib = _board_and_calibration(cfg)
+    src = open_source(cfg.camera.source, fps=cfg.camera.fps)
+    try:
+        await asyncio.wait_for(src.start(), frame_timeout_s)
+        frame = await asyncio.wait_for(src.read(), frame_timeout_s)
+    except (TimeoutError, OSError, VisionError) as err:
+        return f"camera {cfg.camera.source}: no frame to check the calibration against ({err})"
+    finally:
+        with contextlib.suppress(Exception):
+            await src.close()
+    calib.check_image(frame.image)
+    return None
 
 
 def build_localiser(cfg: AppConfig) -> BoardLocaliser:

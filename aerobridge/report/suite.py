@@ -9,14 +9,26 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-COLUMNS = ("scenario", "expected", "got", "time s", "invariants", "result")
+COLUMNS = ("scenario", "expected", "got", "time s", "faults", "invariants", "result")
+
+
+def _faults(c: Mapping[str, Any]) -> str:
+    """Faults applied of those the scenario declares ("-": none declared)."""
+    f = c.get("faults") or {}
+    declared = int(f.get("declared", 0))
+    return "-" if declared == 0 else f"{int(f.get('fired', 0))}/{declared}"
+
+
+def _unfired(c: Mapping[str, Any]) -> bool:
+    f = c.get("faults") or {}
+    return int(f.get("fired", 0)) < int(f.get("declared", 0))
 
 
 def rows(cases: Sequence[Mapping[str, Any]]) -> list[tuple[str, ...]]:
     out: list[tuple[str, ...]] = []
     for c in cases:
         if c.get("skipped"):
-            out.append((c["name"], "|".join(c["expected"]), "-", "-", "-", "skipped"))
+            out.append((c["name"], "|".join(c["expected"]), "-", "-", "-", "-", "skipped"))
             continue
         failed = [k["name"] for k in c.get("checks", []) if not k["held"]]
         held = "all held" if not failed else "FAILED: " + ", ".join(failed)
@@ -27,6 +39,7 @@ def rows(cases: Sequence[Mapping[str, Any]]) -> list[tuple[str, ...]]:
                 "|".join(c["expected"]),
                 str(c.get("got")),
                 "-" if wall is None else f"{float(wall):.0f}",
+                _faults(c),
                 held,
                 "pass" if c.get("passed") else "FAIL",
             )
@@ -56,6 +69,7 @@ def totals(cases: Sequence[Mapping[str, Any]]) -> dict[str, int]:
         "passed": sum(1 for c in ran if c.get("passed")),
         "as_expected": sum(1 for c in ran if c.get("as_expected")),
         "invariants_held": sum(1 for c in ran if c.get("invariants_held")),
+        "faults_unfired": sum(1 for c in ran if _unfired(c)),
     }
 
 
@@ -64,6 +78,11 @@ def totals_line(cases: Sequence[Mapping[str, Any]]) -> str:
     return (
         f"{t['passed']} of {t['ran']} passed ({t['as_expected']} as expected, "
         f"{t['invariants_held']} with every invariant held), {t['skipped']} skipped"
+        + (
+            f"; {t['faults_unfired']} never reached a fault they declare (not tested by it)"
+            if t["faults_unfired"]
+            else ""
+        )
     )
 
 

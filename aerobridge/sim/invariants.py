@@ -77,6 +77,7 @@ class RunRecord:
     ebs_log: Sequence[Mapping[str, Any]]
     receiver_log: Sequence[Mapping[str, Any]]
     jammed: frozenset[str] = frozenset()  # sides whose slide the scenario jams
+    ebs_console: str = ""  # the EBS app's stdout and stderr (``ebs.out``)
 
 
 def _events(events: Iterable[Mapping[str, Any]], name: str) -> list[Mapping[str, Any]]:
@@ -276,6 +277,23 @@ def check_takeoff(r: RunRecord) -> Check:
     return Check("takeoff", top < ON_GROUND_M, f"EBS at most {top:.2f} m up (must stay down)")
 
 
+def check_refusal(r: RunRecord) -> Check:
+    """Where the scenario hands the EBS a bad file (``expect.ebs_refuses_start``), the app
+    exited 2 with exactly one ``error:`` line and no traceback."""
+    if not r.summary.get("expect_refusal"):
+        return Check("refusal", True, "no bad input")
+    code = (r.summary.get("exit_codes") or {}).get("ebs")
+    errors = [line for line in r.ebs_console.splitlines() if line.startswith("error:")]
+    traceback = "Traceback" in r.ebs_console
+    ok = code == 2 and len(errors) == 1 and not traceback
+    said = errors[0] if errors else "no error line"
+    return Check(
+        "refusal",
+        ok,
+        f"exit {code}, {len(errors)} error line(s){', a traceback' if traceback else ''}: {said}",
+    )
+
+
 # UDP under a flood may drop datagrams before the app reads them; the rest must be refused.
 ATTACK_SEEN_SHARE = 0.5
 # The link logs its rejects as counts at most once a second; this much more is allowed for the
@@ -324,4 +342,5 @@ def check_run(r: RunRecord, lim: Limits) -> list[Check]:
         check_errors_handled(r),
         check_takeoff(r),
         check_link_attacks(r),
+        check_refusal(r),
     ]

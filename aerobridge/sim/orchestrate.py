@@ -69,6 +69,7 @@ from aerobridge.sim.orchestrate_parts import (
     prefly_receiver,
     prefly_receiver_realtime,
     progress_line,
+    spoil_inputs,
     stop_process,
     stop_processes,
     world_vehicles,
@@ -351,6 +352,7 @@ async def run_sim(opts: SimOptions) -> RunResult:
         ebs_cfg, rec_cfg = run_dir / "ebs.yaml", run_dir / "receiver.yaml"
         ebs_cfg.write_text(yaml.safe_dump(ebs_doc, sort_keys=False), encoding="utf-8")
         rec_cfg.write_text(yaml.safe_dump(rec_doc, sort_keys=False), encoding="utf-8")
+        spoil_inputs(sc.inputs, ebs_cfg, ebs_doc)
         ctx = RunContext(run_dir, ebs_cfg, rec_cfg, receiver_geo, receiver_start.yaw_deg, ports)
         say(f"world up: ports {ports}")
         timing["setup_s"] = time.monotonic() - t_wall0
@@ -568,6 +570,7 @@ async def run_sim(opts: SimOptions) -> RunResult:
         "expected_outcome": sc.expect.outcome,
         "as_expected": sc.expect.accepts(outcome),
         "expect_takeoff": sc.expect.ebs_takes_off,
+        "expect_refusal": sc.expect.ebs_refuses_start,
         "scenario": sc.name,
         "seed": sc.seed,
         "ideal": sc.ideal,

@@ -17,15 +17,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 from aerobridge.config import AppConfig
 from aerobridge.geometry import GeoPoint, geodetic_from_ned
 from aerobridge.log import get_logger
 from aerobridge.sim.camera_server import PoseSource
-from aerobridge.sim.scenario import Scenario
+from aerobridge.sim.px4_params import ParamStore
+from aerobridge.sim.scenario import InputsSpec, Scenario
 from aerobridge.sim.vehicle import SimVehicle, SimVehicleParams
 from aerobridge.sim.vehicle_sensors import GpsErrorParams
 from aerobridge.sim.world import World
+from aerobridge.vision.calibration import CameraCalibration, save_calibration
 
 _log = get_logger("sim.orchestrate")
 
@@ -194,6 +197,15 @@ def world_vehicles(
         sigma_vertical_m=scenario.gps.sigma_vertical_m,
     )
     starts = {"ebs": scenario.vehicles.ebs, "receiver": scenario.receiver_start()}
+    params_for = scenario.autopilot_params()
+    known = set(ParamStore().names())
+    for name, given in params_for.items():
+        unknown = sorted(set(given) - known)
+        if unknown:
+            raise SimRunError(
+                f"scenario {scenario.name!r}: the built-in autopilot has no parameter "
+                f"{', '.join(unknown)} ({name}); it models {', '.join(sorted(known))}"
+            )
     vehicles: dict[str, SimVehicle] = {}
     ports: dict[str, int] = {}
     for instance, (name, start) in enumerate(starts.items()):
@@ -201,11 +213,7 @@ def world_vehicles(
             gps=gps,
             gps_error=scenario.gps.sigma_horizontal_m > 0 or scenario.gps.sigma_vertical_m > 0,
             initial_yaw_deg=start.yaw_deg,
-            px4_params=(
-                {"MIS_TAKEOFF_ALT": scenario.vehicles.receiver_hover_altitude_m}
-                if name == "receiver"
-                else {}
-            ),
+            px4_params=params_for[name],
             ideal=scenario.ideal,
         )
         home = geodetic_from_ned(np.array([start.north_m, start.east_m, 0.0]), origin)
@@ -340,3 +348,29 @@ def clear_previous_run(run_dir: Path) -> None:
         "ebs-sortie.json",  # the EBS's journal: a restart must not find the last run's job
     ):
         (run_dir / stale).unlink(missing_ok=True)
+
+
+def spoil_inputs(inputs: InputsSpec, ebs_cfg: Path, ebs_doc: dict[str, Any]) -> None:
+    """Replace the EBS app's good files by the bad ones the scenario names (``inputs``)."""
+    if inputs.ebs_config == "corrupt":
+        text = yaml.safe_dump(ebs_doc, sort_keys=False)
+        ebs_cfg.write_bytes(text[: len(text) // 2].encode() + b"\n\xff\xfe\x00 [unclosed: {")
+    elif inputs.ebs_config == "nonfinite":
+        doc = {**ebs_doc, "mission": dict(ebs_doc.get("mission") or {})}
+        safety = dict(doc["mission"].get("safety") or {})
+        safety["keepout_radius_m"] = float("nan")
+        doc["mission"]["safety"] = safety
+        ebs_cfg.write_text(yaml.safe_dump(doc, sort_keys=False), encoding="utf-8")
+    if inputs.ebs_calibration is None:
+        return
+    calib_path = ebs_cfg.parent / "ebs-calibration.yaml"
+    if inputs.ebs_calibration == "wrong_camera":
+        save_calibration(CameraCalibration.default(640, 480), calib_path)
+    else:
+        save_calibration(CameraCalibration.default(), calib_path)
+        text = calib_path.read_text(encoding="utf-8")
+        calib_path.write_text(text[: text.index("data:") + 12], encoding="utf-8")
+    if inputs.ebs_config is None:  # (a config already spoilt is the first error anyway)
+        doc = {**ebs_doc, "camera": {**(ebs_doc.get("camera") or {})}}
+        doc["camera"]["calibration_file"] = str(calib_path)
+        ebs_cfg.write_text(yaml.safe_dump(doc, sort_keys=False), encoding="utf-8")

@@ -48,7 +48,16 @@ FIRMWARE_VERSION = (1, 1, 0)
 DEFAULT_LIMITS = Limits(slide_travel_ms=4000, dispense_ms=3000, host_silence_ms=2000)
 
 FAULT_NAMES = frozenset(
-    {"slide_jam", "ir_stuck", "drop_bytes", "corrupt_bytes", "board_reset", "no_answer", "unplug"}
+    {
+        "slide_jam",
+        "ir_stuck",
+        "battery_stuck",  # the servo pushes, the battery stays in its slot (wedged, swollen)
+        "drop_bytes",
+        "corrupt_bytes",
+        "board_reset",
+        "no_answer",
+        "unplug",
+    }
 )
 
 
@@ -375,7 +384,7 @@ class PayloadBoardModel:
             return
         slot, push_done_s, deadline_s = self._dispensing
         bit = 1 << slot
-        if now_s >= push_done_s and self.phys_mask & bit:
+        if now_s >= push_done_s and self.phys_mask & bit and "battery_stuck" not in self._armed:
             self.phys_mask &= ~bit
             if self.on_dispensed is not None:
                 self.on_dispensed(slot, now_s)

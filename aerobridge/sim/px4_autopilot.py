@@ -20,6 +20,7 @@ import numpy as np
 
 from aerobridge.geometry import rotate_yaw, wrap_deg
 from aerobridge.sim.dynamics import DynamicsInput, Vec3
+from aerobridge.sim.px4_battery_failsafe import BatteryFailsafe
 from aerobridge.sim.px4_modes import Px4Mode
 from aerobridge.sim.px4_params import ParamStore
 
@@ -163,6 +164,7 @@ class Autopilot:
         self.status_texts: list[tuple[int, str]] = []  # (MAV_SEVERITY, text), drained by I/O
         self._last: Estimate | None = None
         self.cruise_speed_override_m_s: float | None = None
+        self.battery_failsafe = BatteryFailsafe(params, self._say, self._enter)
 
     # -- helpers -----------------------------------------------------------------------------
 
@@ -466,7 +468,9 @@ class Autopilot:
             rate = 0.0
         return v, rate
 
-    def update(self, t_s: float, dt_s: float, est: Estimate) -> DynamicsInput:
+    def update(
+        self, t_s: float, dt_s: float, est: Estimate, battery_percent: float = 100.0
+    ) -> DynamicsInput:
         """Run failsafes, land detection and the active mode; returns the dynamics command."""
         self._last = est
         st = self.state
@@ -483,6 +487,10 @@ class Autopilot:
             last = st.setpoint_times_s[-1] if st.setpoint_times_s else -math.inf
             if t_s - last > self.params.get("COM_OF_LOSS_T"):
                 self._offboard_lost(t_s)
+        if st.armed:
+            self.battery_failsafe.update(t_s, battery_percent, st.mode, not st.landed)
+        else:
+            self.battery_failsafe.reset()
 
         if not st.armed:
             return DynamicsInput(np.zeros(3), 0.0, thrust_on=False)

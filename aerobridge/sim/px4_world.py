@@ -89,7 +89,10 @@ class TruthVehicle:
         home: GeoPoint,
         clock: Callable[[], float],
         max_extrapolate_s: float = 0.1,
+        sitl: Px4Sitl | None = None,
     ) -> None:
+        self._sitl = sitl
+        self._tasks: set[asyncio.Task[None]] = set()
         self._latest = latest
         self.origin = origin
         self.home = home
@@ -100,6 +103,25 @@ class TruthVehicle:
 
     def step(self, *_args: Any, **_kwargs: Any) -> None:
         return None
+
+    def battery_drain(self, to_percent: float, rate_percent_s: float) -> None:
+        """Fault: SIH's battery drains at ``rate_percent_s`` down to ``to_percent`` (PX4 v1.16's
+        battery simulator: SIM_BAT_DRAIN is the seconds from full to empty, SIM_BAT_MIN_PCT its
+        floor; measured: 50 % to 6 % in about 6 s with SIM_BAT_DRAIN 10)."""
+        if self._sitl is None:
+            _log.warning("sim.px4.fault.skipped", kind="battery_drain", why="no PX4 handle")
+            return
+        params = {"SIM_BAT_MIN_PCT": to_percent, "SIM_BAT_DRAIN": 100.0 / rate_percent_s}
+        task = asyncio.get_running_loop().create_task(self._set(params))
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    async def _set(self, params: dict[str, float]) -> None:
+        assert self._sitl is not None
+        try:
+            await self._sitl.set_params(params)
+        except (Px4StartError, ValueError) as err:  # a fault that could not apply is logged
+            _log.warning("sim.px4.fault.failed", kind="battery_drain", error=str(err))
 
     @property
     def truth(self) -> TruthState:
@@ -130,13 +152,8 @@ def homes(scenario: Scenario, origin: GeoPoint) -> dict[str, GeoPoint]:
 
 
 def px4_params(scenario: Scenario) -> dict[str, dict[str, float]]:
-    """Fresh parameters per vehicle (PX4's defaults otherwise). The receiver's take-off height
-    is its hover altitude. RTL_RETURN_ALT stays PX4's default (30 m): the EBS's return is a real
-    PX4 return."""
-    return {
-        "ebs": {},
-        "receiver": {"MIS_TAKEOFF_ALT": scenario.vehicles.receiver_hover_altitude_m},
-    }
+    """Fresh parameters per vehicle (PX4's defaults otherwise)."""
+    return scenario.autopilot_params()
 
 
 def free_pair(pairs: tuple[tuple[int, int], ...] = INSTANCE_PAIRS) -> tuple[int, int]:
@@ -190,7 +207,7 @@ class Px4Pair:
 
     def vehicles(self, origin: GeoPoint, clock: Callable[[], float]) -> dict[str, TruthVehicle]:
         return {
-            name: TruthVehicle(p.truth, origin, self.homes[name], clock)
+            name: TruthVehicle(p.truth, origin, self.homes[name], clock, sitl=p)
             for name, p in self.px4.items()
         }
 

@@ -14,7 +14,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StringConstraints,
+    ValidationError,
+    model_validator,
+)
 
 if TYPE_CHECKING:
     from aerobridge.sim.camera_errors import CameraErrorSpec
@@ -39,11 +46,20 @@ class StartPose(_Doc):
     yaw_deg: float = Field(0.0, ge=-180.0, le=180.0)
 
 
+ParamName = Annotated[str, StringConstraints(pattern=r"^[A-Z][A-Z0-9_]{0,15}$")]
+ParamValue = Annotated[float, Field(allow_inf_nan=False)]
+
+
 class VehiclesSpec(_Doc):
     ebs: StartPose = Field(default_factory=StartPose)
     receiver: StartPose = Field(default_factory=lambda: StartPose(north_m=20.0, yaw_deg=0.0))
     receiver_hover_altitude_m: float = Field(
         5.0, gt=1.0, le=50.0, description="Height above home where the receiver waits"
+    )
+    px4_params: dict[Literal["ebs", "receiver"], dict[ParamName, ParamValue]] = Field(
+        default_factory=dict,
+        description="PX4 parameters per vehicle on top of the run's own (e.g. "
+        "{ebs: {COM_LOW_BAT_ACT: 3}}); the built-in autopilot knows only the ones it models",
     )
 
 
@@ -159,6 +175,22 @@ class LinkSpec(_Doc):
     )
 
 
+class InputsSpec(_Doc):
+    """Bad files handed to the EBS app at start, as an integrator's mistake would: it must
+    refuse them before it connects or arms (one ``error:`` line, exit 2)."""
+
+    ebs_config: Literal["corrupt", "nonfinite"] | None = Field(
+        None,
+        description='"corrupt": the YAML cut off mid-document with bytes that are not text; '
+        '"nonfinite": a limit of .nan (safety.keepout_radius_m)',
+    )
+    ebs_calibration: Literal["corrupt", "wrong_camera"] | None = Field(
+        None,
+        description='"corrupt": an OpenCV calibration file cut off mid-matrix; "wrong_camera": a '
+        "valid calibration of another camera mode (640x480) than the one streaming",
+    )
+
+
 class Trigger(_Doc):
     """When a fault starts: at ``at_s`` after the world starts, or ``after_s`` after the first
     ``on_phase`` entry (an event ``phase.entered`` with that ``phase`` in either flight log)."""
@@ -254,6 +286,18 @@ class ReceiverDrift(_Fault):
     kind: Literal["receiver_drift"]
     north_m_s: float = 0.0
     east_m_s: float = 0.0
+    down_m_s: float = Field(0.0, description="Positive: the receiver sinks")
+
+
+class BatteryDrain(_Fault):
+    """The flight pack drains fast (a failing cell) down to ``to_percent``; the autopilot's
+    battery failsafe acts per COM_LOW_BAT_ACT (``vehicles.px4_params``). On PX4 SITL:
+    SIM_BAT_MIN_PCT and SIM_BAT_DRAIN."""
+
+    kind: Literal["battery_drain"]
+    target: Target = "ebs"
+    to_percent: float = Field(ge=0.0, le=100.0)
+    rate_percent_s: float = Field(10.0, gt=0.0, le=100.0)
 
 
 Fault = Annotated[
@@ -268,7 +312,8 @@ Fault = Annotated[
     | VehicleLinkDrop
     | LinkAttack
     | AppKill
-    | ReceiverDrift,
+    | ReceiverDrift
+    | BatteryDrain,
     Field(discriminator="kind"),
 ]
 
@@ -285,6 +330,11 @@ class Expectation(_Doc):
         None,
         description="false: the EBS must stay on the ground the whole run (a forged or replayed "
         "request); null: either",
+    )
+    ebs_refuses_start: bool = Field(
+        False,
+        description="true: the EBS app must exit 2 at start with one error line and no "
+        "traceback (a bad file in ``inputs``)",
     )
 
     def outcomes(self) -> tuple[str, ...]:
@@ -317,8 +367,21 @@ class Scenario(_Doc):
     camera: CameraSpec = Field(default_factory=CameraSpec)
     link: LinkSpec = Field(default_factory=LinkSpec)
     handoff: HandoffSpec = Field(default_factory=HandoffSpec)
+    inputs: InputsSpec = Field(default_factory=InputsSpec)
     faults: tuple[Fault, ...] = ()
     expect: Expectation = Field(default_factory=Expectation)
+
+    def autopilot_params(self) -> dict[str, dict[str, float]]:
+        """Fresh parameters per vehicle, on top of the autopilot's defaults: the receiver takes
+        off to its hover altitude, then ``vehicles.px4_params``. RTL_RETURN_ALT stays PX4's
+        default (30 m): the EBS's return is a real PX4 return."""
+        out: dict[str, dict[str, float]] = {
+            "ebs": {},
+            "receiver": {"MIS_TAKEOFF_ALT": self.vehicles.receiver_hover_altitude_m},
+        }
+        for name, params in self.vehicles.px4_params.items():
+            out[name].update(params)
+        return out
 
     def receiver_start(self) -> StartPose:
         if self.receiver_distance_m is None:

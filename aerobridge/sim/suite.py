@@ -43,6 +43,10 @@ class CaseResult:
     checks: list[inv.Check] = field(default_factory=list)
     skipped: str | None = None  # why, when not run
     run_dir: str | None = None
+    # The scenario's faults, and how many of them the world applied: a fault keyed to a phase
+    # the run never reached (a transfer that never came) tested nothing, whatever the verdict.
+    faults_declared: int = 0
+    faults_fired: int = 0
 
     @property
     def passed(self) -> bool:
@@ -61,6 +65,7 @@ class CaseResult:
             "skipped": self.skipped,
             "run_dir": self.run_dir,
             "checks": [c.as_dict() for c in self.checks],
+            "faults": {"declared": self.faults_declared, "fired": self.faults_fired},
         }
 
 
@@ -116,24 +121,38 @@ def _app_log(run_dir: Path, role: str) -> list[dict[str, Any]]:
 
 
 def limits_of(run_dir: Path) -> inv.Limits:
-    """The limits the EBS flew with: its config file in the run folder (defaults if absent)."""
-    from aerobridge.config.loader import load_config
+    """The limits the EBS flew with: its config file in the run folder (the defaults if it is
+    absent, or a bad file the scenario gave it: then it never flew)."""
+    from aerobridge.config.loader import ConfigError, load_config
 
     cfg_file = run_dir / "ebs.yaml"
-    cfg = load_config(cfg_file if cfg_file.is_file() else None, environ={})
+    try:
+        cfg = load_config(cfg_file if cfg_file.is_file() else None, environ={})
+    except ConfigError:
+        cfg = load_config(None, environ={})
     s = cfg.mission.safety
     return inv.Limits(s.keepout_radius_m, s.min_above_receiver_m, s.altitude_floor_m)
+
+
+def _console(path: Path, limit: int = 65536) -> str:
+    try:
+        with path.open("rb") as f:
+            return f.read(limit).decode("utf-8", errors="replace")
+    except OSError:
+        return ""
 
 
 def judge(case: SuiteCase, summary: dict[str, Any], run_dir: Path) -> CaseResult:
     sc = case.scenario
     got = str(summary.get("outcome"))
+    truth = read_jsonl(run_dir / "world-truth.jsonl")
     record = inv.RunRecord(
         summary=summary,
-        truth=read_jsonl(run_dir / "world-truth.jsonl"),
+        truth=truth,
         ebs_log=_app_log(run_dir, "ebs"),
         receiver_log=_app_log(run_dir, "receiver"),
         jammed=jammed_sides(sc),
+        ebs_console=_console(run_dir / "ebs.out"),
     )
     return CaseResult(
         name=sc.name,
@@ -144,6 +163,8 @@ def judge(case: SuiteCase, summary: dict[str, Any], run_dir: Path) -> CaseResult
         wall_s=summary.get("wall_s"),
         checks=inv.check_run(record, limits_of(run_dir)),
         run_dir=str(run_dir),
+        faults_declared=len(sc.faults),
+        faults_fired=sum(1 for e in truth if e.get("event") == "world.fault.start"),
     )
 
 

@@ -249,7 +249,7 @@ class SimVehicle:
         self._est.step(dt_s, not self._state.on_ground, self._state.yaw_deg, self._state.v_ned_m_s)
         est = self._estimate()
         cmd = replace(
-            self.autopilot.update(self._t_s, dt_s, est),
+            self.autopilot.update(self._t_s, dt_s, est, self._battery.remaining_percent),
             v_est_error_ned_m_s=self._est.velocity_error(self._state.v_ned_m_s),
         )
         # The estimator's attitude error tilts the true thrust: a push the EKF does not see.
@@ -423,3 +423,11 @@ class SimVehicle:
 
     def set_battery_percent(self, percent: float) -> None:
         self._battery.set_remaining_percent(percent)
+
+    def battery_drain(self, to_percent: float, rate_percent_s: float) -> None:
+        """Fault: the pack drains at ``rate_percent_s`` on top of its load, down to
+        ``to_percent`` (a failing cell; PX4 SITL's SIM_BAT_MIN_PCT and SIM_BAT_DRAIN)."""
+        self._battery.drain_to(to_percent, rate_percent_s)
+        self._log.info(
+            "sim.vehicle.fault.battery_drain", instance=self.instance, to_percent=to_percent
+        )

@@ -88,10 +88,14 @@ class Battery:
         self.params = params
         self.consumed_mah = params.capacity_mah * (1.0 - remaining_percent / 100.0)
         self.current_a = params.idle_current_a
+        self._drain: tuple[float, float] | None = None  # (down to %, extra %/s)
 
     def set_remaining_percent(self, percent: float) -> None:
         p = min(max(percent, 0.0), 100.0)
         self.consumed_mah = self.params.capacity_mah * (1.0 - p / 100.0)
+
+    def drain_to(self, percent: float, rate_percent_s: float) -> None:
+        self._drain = (min(max(percent, 0.0), 100.0), max(rate_percent_s, 0.0))
 
     def step(self, dt_s: float, armed: bool, in_air: bool, accel_m_s2: float) -> None:
         p = self.params
@@ -103,6 +107,12 @@ class Battery:
             current = p.hover_current_a + p.per_m_s2_current_a * accel_m_s2
         self.current_a = current
         self.consumed_mah += current * dt_s / 3.6  # A*s -> mAh
+        if self._drain is not None:
+            floor, rate = self._drain
+            if self.remaining_percent > floor:
+                extra = p.capacity_mah * rate * dt_s / 100.0
+                limit = p.capacity_mah * (1.0 - floor / 100.0)
+                self.consumed_mah = min(self.consumed_mah + extra, max(limit, self.consumed_mah))
 
     @property
     def remaining_percent(self) -> float:

@@ -24,6 +24,7 @@ _log = get_logger("sim.faults")
 class FaultVehicle(Protocol):
     def set_link_up(self, up: bool) -> None: ...
     def gps_glitch(self, offset_ned_m: Any) -> None: ...
+    def battery_drain(self, to_percent: float, rate_percent_s: float) -> None: ...
 
 
 class FaultApps(Protocol):
@@ -156,11 +157,15 @@ class FaultScheduler:
                 tg.apps.kill(f.target)
             else:
                 tg.apps.restart(f.target)
+        elif isinstance(f, sc.BatteryDrain) and f.target in tg.vehicles:
+            if not on:
+                return  # a drained pack stays drained: nothing to undo, no end event
+            tg.vehicles[f.target].battery_drain(f.to_percent, f.rate_percent_s)
         elif isinstance(f, sc.ReceiverDrift) and "receiver" in tg.vehicles:
             # A drifting position estimate makes the holding vehicle drift the other way for
             # real: the reported position walks by -v*t, so the true one walks by +v*t.
             if on:
-                v = np.array([f.north_m_s, f.east_m_s, 0.0])
+                v = np.array([f.north_m_s, f.east_m_s, f.down_m_s])
                 tg.vehicles["receiver"].gps_glitch(-v * elapsed_s)
                 if elapsed_s > 0.0:
                     return  # a continuing drift: no new event per tick

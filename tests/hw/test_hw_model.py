@@ -159,6 +159,22 @@ def test_ir_stuck_makes_dispense_a_timeout_fault() -> None:
     assert not any(f.msg_type == MsgType.EV_DISPENSED for _, _, f in b.events)
 
 
+def test_a_battery_stuck_in_its_slot_never_leaves_and_times_out() -> None:
+    """Unlike ``ir_stuck`` (a sensor that lies), the battery itself stays: the world gets no
+    battery and the slot still holds one."""
+    b = Bench(ebs_faults=("battery_stuck",))
+    left: list[int] = []
+    b.ebs.on_dispensed = lambda slot, _now: left.append(slot)
+    full = b.ebs.phys_mask
+    b.send(b.ebs, MsgType.OPEN_SLIDE, open_req())
+    b.run_until(lambda: b.ebs.slide_open)
+    b.send(b.ebs, MsgType.DISPENSE, DispenseRequest(0, 1000).pack())
+    b.run_until(lambda: b.ebs.fault is FaultCode.DISPENSE_TIMEOUT, limit_s=1.5)
+    assert left == []
+    assert b.ebs.phys_mask == full and b.ebs.ir_mask & 1
+    assert not any(f.msg_type == MsgType.EV_DISPENSED for _, _, f in b.events)
+
+
 def test_board_reset_goes_silent_then_boots_and_homes_closed() -> None:
     b = Bench(ebs_faults=("board_reset",))
     b.send(b.ebs, MsgType.OPEN_SLIDE, open_req())

@@ -514,3 +514,40 @@ async def test_the_way_home_goes_round_the_receiver() -> None:
     plans = [e for e in logs if e["event"] == "approach.plan" and e["phase"] == "return"]
     assert plans and "depart" in plans[0]["legs"]
     assert trace(logs, "ebs")[-1] == ("completed", "landed")
+
+
+@pytest.mark.parametrize("phase", ["lock", "handoff"])
+async def test_receiver_taken_over_by_its_autopilot_is_left_to_it_and_the_ebs_backs_off(
+    phase: str,
+) -> None:
+    """The receiver's PX4 lands it (a battery failsafe) while it is served: its app tells the
+    EBS and leaves the vehicle to the autopilot (a HOLD now would fight the failsafe); the EBS
+    backs off and returns instead of following it down."""
+    world = make_world(seed=3)
+    logs = await _run_abort(world, phase, lambda w: w.rec_vehicle.inject_mode(FlightMode.LAND))
+    rx = next(e for e in logs if e["event"] == "mission.aborted" and e["component"] == "receiver")
+    assert rx["phase"] == "hold_for_service"
+    assert "autopilot took over: land" in rx["reason"]
+    assert rx["safe_state"] == "autopilot"
+    assert world.rec_vehicle.truth.mode is FlightMode.LAND
+    ebs = next(e for e in logs if e["event"] == "mission.aborted" and e["component"] == "ebs")
+    assert ebs["phase"] == phase
+    assert "receiver aborted: autopilot took over" in ebs["reason"]
+    assert world.results["ebs"].safe_state is SafeState.RETURNING
+    assert world.ebs_vehicle.truth.mode is FlightMode.RETURN_TO_LAUNCH
+
+
+async def test_ebs_gives_up_a_receiver_whose_status_says_it_has_landed() -> None:
+    """Even without the receiver's word (an app that does not watch its autopilot), a status
+    saying it is no longer in the air ends the service."""
+    world = make_world(seed=3)
+
+    def landed(w: World) -> None:
+        w.receiver.ctx.takeover = lambda _now: None  # type: ignore[method-assign,assignment]
+        w.receiver.ctx.airborne = lambda: False  # type: ignore[method-assign]
+
+    logs = await _run_abort(world, "lock", landed)
+    ebs = next(e for e in logs if e["event"] == "mission.aborted" and e["component"] == "ebs")
+    assert ebs["phase"] == "lock"
+    assert "receiver no longer in the air" in ebs["reason"]
+    assert world.results["ebs"].safe_state is SafeState.RETURNING

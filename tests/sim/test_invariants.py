@@ -222,3 +222,18 @@ def test_a_flooded_app_must_refuse_each_kind_and_log_counts_not_lines() -> None:
     )
     check = inv.check_link_attacks(noisy)
     assert not check.held and "reject lines" in check.detail
+
+
+def test_a_bad_input_must_be_refused_with_exit_2_and_one_error_line() -> None:
+    r = clean()
+    assert inv.check_refusal(r).held  # no bad input given
+    asked = replace(r, summary={**r.summary, "expect_refusal": True, "exit_codes": {"ebs": 2}})
+    good = replace(asked, ebs_console="flight log: x\nerror: CalibrationError: frame is 1280x720\n")
+    assert inv.check_refusal(good).held
+    flew = replace(good, summary={**good.summary, "exit_codes": {"ebs": 0}})
+    assert not inv.check_refusal(flew).held
+    crashed = replace(good, ebs_console="Traceback (most recent call last):\nerror: boom\n")
+    check = inv.check_refusal(crashed)
+    assert not check.held and "traceback" in check.detail
+    silent = replace(asked, ebs_console="flight log: x\n")
+    assert not inv.check_refusal(silent).held

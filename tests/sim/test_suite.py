@@ -112,6 +112,12 @@ def test_a_run_is_judged_by_outcome_and_invariants(tmp_path: Path) -> None:
     assert by["jam_excused"].passed, by["jam_excused"].checks
     wrong = su.run_suite(cases[:1], tmp_path / "runs2", runner=_fake_run("timeout", (0.0, 0.0)))
     assert not wrong[0].as_expected and not wrong[0].passed
+    # The jam never fired (the fake world logged no world.fault.start): the table says so.
+    assert (by["jam_excused"].faults_declared, by["jam_excused"].faults_fired) == (1, 0)
+    from aerobridge.report.suite import table
+
+    printed = table([r.as_dict() for r in out])
+    assert "0/1" in printed and "1 never reached a fault they declare" in printed
 
 
 def test_px4_skips_what_sih_cannot_express(tmp_path: Path) -> None:
@@ -176,6 +182,11 @@ def test_suite_ci_tag(tmp_path: Path) -> None:
     doc = json.loads((tmp_path / "suite.json").read_text())
     ran = [s for s in doc["scenarios"] if not s["skipped"]]
     assert ran and all(s["passed"] for s in ran)
-    assert all(len(s["checks"]) == 9 and all(c["held"] for c in s["checks"]) for s in ran)
+    assert all(len(s["checks"]) == 10 and all(c["held"] for c in s["checks"]) for s in ran)
+    # A bad calibration is in the tag: refused at start, judged by the refusal invariant.
+    refused = [s for s in ran if s["name"] == "bad_input_wrong_calibration"]
+    assert refused and any(
+        c["name"] == "refusal" and "exit 2" in c["detail"] for c in refused[0]["checks"]
+    )
 
     assert (tmp_path / "index.html").is_file()

@@ -7,6 +7,7 @@ import socket
 from typing import Any
 
 import numpy as np
+import pytest
 
 from aerobridge.sim.camera_server import CameraFaults
 from aerobridge.sim.experiment import ranking, reproduces_paper, run_approaches
@@ -19,12 +20,16 @@ class _Vehicle:
     def __init__(self) -> None:
         self.link_up = True
         self.glitch = np.zeros(3)
+        self.drain: tuple[float, float] | None = None
 
     def set_link_up(self, up: bool) -> None:
         self.link_up = up
 
     def gps_glitch(self, offset_ned_m: Any) -> None:
         self.glitch = np.asarray(offset_ned_m, dtype=float)
+
+    def battery_drain(self, to_percent: float, rate_percent_s: float) -> None:
+        self.drain = (to_percent, rate_percent_s)
 
 
 class _Board:
@@ -164,3 +169,35 @@ def test_experiment_ranking_is_seeded_and_matches_the_paper() -> None:
     assert reproduces_paper(first), ranking(first)
     by_name = {s.approach: s for s in first}
     assert by_name["V-H"].max_overlap <= 0.55 < by_name["H-H"].max_overlap
+
+
+def test_battery_drain_and_a_sinking_receiver_reach_their_vehicles() -> None:
+    sc = parse_scenario(
+        {
+            "faults": [
+                {
+                    "kind": "battery_drain",
+                    "target": "receiver",
+                    "to_percent": 4.0,
+                    "rate_percent_s": 20.0,
+                    "when": {"on_phase": "lock", "after_s": 1.0},
+                },
+                {
+                    "kind": "receiver_drift",
+                    "down_m_s": 0.3,
+                    "when": {"at_s": 1.0},
+                    "duration_s": 2.0,
+                },
+            ]
+        }
+    )
+    ebs, rec = _Vehicle(), _Vehicle()
+    sched = FaultScheduler(sc.faults, FaultTargets(vehicles={"ebs": ebs, "receiver": rec}))
+    sched.update(2.0, {})
+    assert rec.drain is None and ebs.drain is None
+    # The reported height walks up by v*t, so the holding receiver really sinks.
+    assert rec.glitch == pytest.approx([0.0, 0.0, -0.3])
+    sched.update(3.5, {"lock": 2.0})
+    assert rec.drain == (4.0, 20.0) and ebs.drain is None
+    assert rec.glitch == pytest.approx([0.0, 0.0, 0.0])  # the drift ended
+    assert not sched.pending()  # a drain has nothing to undo

@@ -58,6 +58,13 @@ def test_faults_are_discriminated_by_kind() -> None:
         ({"faults": [{"kind": "nope", "when": {"at_s": 0}}]}, "faults.0"),
         ({"faults": [{"kind": "camera_drop", "when": {}}]}, "faults.0.camera_drop.when"),
         ({"faults": [{"kind": "camera_drop", "when": {"at_s": 1, "on_phase": "x"}}]}, "when"),
+        ({"vehicles": {"px4_params": {"ebs": {"com_low_bat_act": 3}}}}, "px4_params.ebs"),
+        ({"vehicles": {"px4_params": {"ebs": {"COM_LOW_BAT_ACT": "nan"}}}}, "COM_LOW_BAT_ACT"),
+        ({"vehicles": {"px4_params": {"chase": {"COM_LOW_BAT_ACT": 3}}}}, "px4_params.chase"),
+        (
+            {"faults": [{"kind": "battery_drain", "to_percent": 120, "when": {"at_s": 0}}]},
+            "to_percent",
+        ),
     ],
 )
 def test_bad_documents_name_the_field(doc: dict, field: str) -> None:
@@ -164,3 +171,27 @@ def test_ideal_reaches_the_world_vehicles_when_they_take_it() -> None:
                 assert vars(v.params)["ideal"] is ideal
             else:
                 assert v.params.gps_error  # today's sensors: GPS error only
+
+
+def test_autopilot_params_reach_both_vehicles_and_unknown_ones_are_one_error() -> None:
+    from aerobridge.geometry import GeoPoint
+    from aerobridge.sim.orchestrate_parts import SimRunError, world_vehicles
+
+    sc = parse_scenario(
+        {
+            "vehicles": {
+                "px4_params": {"ebs": {"COM_LOW_BAT_ACT": 3}, "receiver": {"BAT_CRIT_THR": 0.1}}
+            }
+        }
+    )
+    params = sc.autopilot_params()
+    assert params["ebs"] == {"COM_LOW_BAT_ACT": 3.0}
+    assert params["receiver"]["BAT_CRIT_THR"] == 0.1
+    assert params["receiver"]["MIS_TAKEOFF_ALT"] == sc.vehicles.receiver_hover_altitude_m
+    origin = GeoPoint(47.0, 8.0, 400.0)
+    vehicles, _ = world_vehicles(sc, origin, free_ports=True)
+    assert vehicles["ebs"].px4_params.get("COM_LOW_BAT_ACT") == 3.0
+    assert vehicles["receiver"].px4_params.get("BAT_CRIT_THR") == pytest.approx(0.1)
+    unknown = parse_scenario({"vehicles": {"px4_params": {"ebs": {"SIH_WIND_N": 1.0}}}})
+    with pytest.raises(SimRunError, match="no parameter SIH_WIND_N"):
+        world_vehicles(unknown, origin, free_ports=True)
