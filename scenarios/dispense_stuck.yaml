@@ -6,7 +6,7 @@ description: EBS battery never leaves its slot (battery_stuck).
 tags: [px4]
 seed: 47
 faults:
-- {kind: payload_fault, target: ebs, fault: battery_stuck, when: {at_s: 0.0}}
+- {kind: payload_fault, target: ebs, fault: battery_stuck, when: {on_phase: handoff}}
 expect:
   outcome: returning
   max_keepout_violations: 0

@@ -87,7 +87,7 @@ from aerobridge.sim.scenario import Scenario, camera_error_spec, handoff_physics
 from aerobridge.sim.vehicle import DEFAULT_HOME, SimVehicle
 from aerobridge.sim.world import TruthLog, World, WorldParams
 from aerobridge.sim.world_battery import BatteryHandoff, conservation, run_handoff_physics
-from aerobridge.sim.world_faults import FaultScheduler, FaultTargets
+from aerobridge.sim.world_faults import FaultBattery, FaultScheduler, FaultTargets
 from aerobridge.sim.world_link_relay import LinkRelay
 
 __all__ = [
@@ -200,6 +200,7 @@ async def run_sim(opts: SimOptions) -> RunResult:
     relay: LinkRelay | None = None
     boards: dict[str, Any] = {}
     vehicles: dict[str, SimVehicle] = {}
+    packs: dict[str, FaultBattery] = {}  # what the battery_drain fault drains
     battery_log: TruthLog | None = None
     physics: BatteryHandoff | None = None
     truth_path = run_dir / "world-truth.jsonl"
@@ -236,8 +237,10 @@ async def run_sim(opts: SimOptions) -> RunResult:
             except Px4StartError as err:
                 raise SimRunError(f"PX4 did not start: {err}") from err
             # Wind stays calm: SIH has none (and the vehicles ignore the world's forces).
+            truth_vehicles = pair.vehicles(opts.origin, time.monotonic)
+            packs.update(truth_vehicles)
             world = World(
-                pair.vehicles(opts.origin, time.monotonic),
+                truth_vehicles,
                 dyn.WindParams(),
                 sc.seed,
                 WorldParams(),
@@ -414,6 +417,7 @@ async def run_sim(opts: SimOptions) -> RunResult:
                 relay=relay,
                 world=world,
                 vehicles=vehicles,
+                batteries={**vehicles, **packs},
                 boards=boards,
                 base_packet_loss=sc.link.packet_loss,
             ),

@@ -4,8 +4,11 @@ PX4 grades the battery by BAT_LOW_THR / BAT_CRIT_THR / BAT_EMERGEN_THR (0.15 / 0
 capacity) and acts per COM_LOW_BAT_ACT (``failsafe.cpp``, ``fromBatteryWarningActParam``):
 0 warns only (PX4's default), 2 lands at critical, 3 returns at critical and lands at emergency.
 Before a failsafe action it holds for COM_FAIL_ACT_T (5 s). Measured on SIH (PX4 v1.16.0,
-``SIM_BAT_MIN_PCT`` lowered in flight, COM_LOW_BAT_ACT 3): "Low battery", then "Critical battery",
-"Failsafe activated: entering Hold for 5 seconds", Hold for 5 s, "Failsafe activated", Return.
+``SIM_BAT_MIN_PCT`` lowered in flight): with COM_LOW_BAT_ACT 3, Hold for 5 s after the critical
+level, then Return; with 2, as the app hears it (PX4 events through MAVSDK): "Low battery level,
+return advised", "Critical battery level: switching to Land in 5 seconds", "Emergency battery
+level: switching to Land", LAND 5 s after the critical level. The texts of the Return case and of
+a warning-only level follow that pattern (not heard).
 
 Warnings only escalate while armed (PX4 latches them); a disarm clears them. Assumed, not
 measured: a vehicle already in the action's mode (or landing when asked to return) is left alone.
@@ -20,7 +23,7 @@ from dataclasses import dataclass
 from aerobridge.sim.px4_modes import Px4Mode
 from aerobridge.sim.px4_params import ParamStore
 
-MAV_SEVERITY_ERROR = 3
+MAV_SEVERITY_CRITICAL = 2
 MAV_SEVERITY_WARNING = 4
 
 
@@ -31,11 +34,22 @@ class BatteryWarning(enum.IntEnum):
     EMERGENCY = 3
 
 
-_TEXT = {
-    BatteryWarning.LOW: "Low battery",
-    BatteryWarning.CRITICAL: "Critical battery",
+_LEVEL = {
+    BatteryWarning.CRITICAL: "Critical battery level",
     BatteryWarning.EMERGENCY: "Emergency battery level",
 }
+_MODE_NAME = {Px4Mode.LAND: "Land", Px4Mode.RTL: "Return"}
+LOW_TEXT = "Low battery level, return advised"
+
+
+def announcement(level: BatteryWarning, action: Px4Mode | None, delay_s: float) -> str:
+    """What PX4 says on reaching ``level`` (its event text)."""
+    if level == BatteryWarning.LOW:
+        return LOW_TEXT
+    if action is None:
+        return f"{_LEVEL[level]}, land now"
+    after = f" in {delay_s:g} seconds" if delay_s > 0 else ""
+    return f"{_LEVEL[level]}: switching to {_MODE_NAME[action]}{after}"
 
 
 def warning_level(remaining_percent: float, params: ParamStore) -> BatteryWarning:
@@ -91,24 +105,24 @@ class BatteryFailsafe:
         level = warning_level(remaining_percent, self.params)
         if level > self.level:
             self.level = level
-            self._say(MAV_SEVERITY_ERROR, _TEXT[level])
             action = action_for(level, int(self.params.get("COM_LOW_BAT_ACT")))
-            if action is None:
-                self._say(MAV_SEVERITY_WARNING, "Failsafe activated")
-            elif flying and not _satisfied(mode, action):
-                delay = max(0.0, self.params.get("COM_FAIL_ACT_T"))
-                if delay > 0.0:
-                    self._say(
-                        MAV_SEVERITY_WARNING,
-                        f"Failsafe activated: entering Hold for {delay:g} seconds",
-                    )
+            pending = self._pending
+            # An escalation while a switch is already counting down keeps its time (PX4: the
+            # emergency's Land came when the critical level's 5 s were up).
+            delay = 0.0 if pending is not None else max(0.0, self.params.get("COM_FAIL_ACT_T"))
+            severity = (
+                MAV_SEVERITY_WARNING if level == BatteryWarning.LOW else MAV_SEVERITY_CRITICAL
+            )
+            self._say(severity, announcement(level, action, delay))
+            if action is not None and flying and not _satisfied(mode, action):
+                if pending is None and delay > 0.0:
                     self._enter(Px4Mode.HOLD, t_s)
-                self._pending = _Pending(action, t_s + delay)
+                at_s = pending.at_s if pending is not None else t_s + delay
+                self._pending = _Pending(action, at_s)
         p = self._pending
         if p is not None and t_s >= p.at_s:
             self._pending = None
             if flying and not _satisfied(mode, p.mode):
-                self._say(MAV_SEVERITY_WARNING, "Failsafe activated")
                 self._enter(p.mode, t_s)
 
 

@@ -24,6 +24,11 @@ _log = get_logger("sim.faults")
 class FaultVehicle(Protocol):
     def set_link_up(self, up: bool) -> None: ...
     def gps_glitch(self, offset_ned_m: Any) -> None: ...
+
+
+class FaultBattery(Protocol):
+    """A vehicle's flight pack: the simulated vehicle's, or PX4 SITL's battery simulator."""
+
     def battery_drain(self, to_percent: float, rate_percent_s: float) -> None: ...
 
 
@@ -46,6 +51,7 @@ class FaultTargets:
     relay: Any | None = None  # LinkRelay
     world: Any | None = None  # World
     vehicles: Mapping[str, FaultVehicle] = field(default_factory=dict)
+    batteries: Mapping[str, FaultBattery] = field(default_factory=dict)
     boards: Mapping[str, FaultBoard] = field(default_factory=dict)
     base_packet_loss: float = 0.0
 
@@ -157,10 +163,10 @@ class FaultScheduler:
                 tg.apps.kill(f.target)
             else:
                 tg.apps.restart(f.target)
-        elif isinstance(f, sc.BatteryDrain) and f.target in tg.vehicles:
+        elif isinstance(f, sc.BatteryDrain) and f.target in tg.batteries:
             if not on:
                 return  # a drained pack stays drained: nothing to undo, no end event
-            tg.vehicles[f.target].battery_drain(f.to_percent, f.rate_percent_s)
+            tg.batteries[f.target].battery_drain(f.to_percent, f.rate_percent_s)
         elif isinstance(f, sc.ReceiverDrift) and "receiver" in tg.vehicles:
             # A drifting position estimate makes the holding vehicle drift the other way for
             # real: the reported position walks by -v*t, so the true one walks by +v*t.

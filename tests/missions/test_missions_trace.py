@@ -551,3 +551,21 @@ async def test_ebs_gives_up_a_receiver_whose_status_says_it_has_landed() -> None
     assert ebs["phase"] == "lock"
     assert "receiver no longer in the air" in ebs["reason"]
     assert world.results["ebs"].safe_state is SafeState.RETURNING
+
+
+async def test_a_battery_that_never_leaves_its_slot_ends_the_handoff_with_nothing_lost() -> None:
+    """The pusher runs, the battery stays (``battery_stuck`` on the sim board, which the honest
+    world's lock does not yet reach): whether the push times out or the gate stops it first, the
+    EBS closes both slides and returns with its magazine as it was; the receiver holds."""
+    world = make_world(seed=4, ebs_faults=PayloadFaults(dispense_jam=True))
+    with capture_logs() as logs:
+        await fly(world)
+    ebs = trace(logs, "ebs")
+    assert ebs[-3][:2] == ("entered", "handoff") and ebs[-2][:2] == ("exited", "handoff")
+    assert ebs[-2][2] != "success"
+    assert ebs[-1] == ("aborted", "handoff", "returning")
+    assert "payload.dispense.start" in events(logs, "ebs")
+    assert trace(logs, "receiver")[-1] == ("aborted", "hold_for_service", "holding")
+    assert_slides_closed(world)
+    assert await world.ebs_payload.slots() == (True, True, True)
+    assert world.results["receiver"].safe_state is SafeState.HOLDING

@@ -192,7 +192,8 @@ def test_battery_drain_and_a_sinking_receiver_reach_their_vehicles() -> None:
         }
     )
     ebs, rec = _Vehicle(), _Vehicle()
-    sched = FaultScheduler(sc.faults, FaultTargets(vehicles={"ebs": ebs, "receiver": rec}))
+    both = {"ebs": ebs, "receiver": rec}
+    sched = FaultScheduler(sc.faults, FaultTargets(vehicles=both, batteries=both))
     sched.update(2.0, {})
     assert rec.drain is None and ebs.drain is None
     # The reported height walks up by v*t, so the holding receiver really sinks.

@@ -65,13 +65,11 @@ def test_critical_battery_holds_then_returns() -> None:
     def texts() -> list[str]:
         return [t for _, t in v.autopilot.status_texts]
 
-    t_critical = run_until(v, lambda: "Critical battery" in texts(), 10.0, "critical")
+    t_critical = run_until(v, lambda: len(texts()) == 2, 10.0, "critical")
     assert t_critical == pytest.approx((100.0 - 7.0) / 20.0, abs=0.5)  # 20 %/s from ~100 %
     assert texts() == [
-        "Low battery",
-        "Failsafe activated",
-        "Critical battery",
-        "Failsafe activated: entering Hold for 5 seconds",
+        "Low battery level, return advised",
+        "Critical battery level: switching to Return in 5 seconds",
     ]
     assert mode(v) == Px4Mode.HOLD
     t_rtl = run_until(v, lambda: mode(v) == Px4Mode.RTL, 10.0, "return")
@@ -87,14 +85,25 @@ def test_default_com_low_bat_act_only_warns() -> None:
     run(v, 8.0)
     assert mode(v) == Px4Mode.HOLD
     texts = [t for _, t in v.autopilot.status_texts]
-    assert "Emergency battery level" in texts
-    assert not any("entering Hold" in t for t in texts)
+    assert texts[-1] == "Emergency battery level, land now"
+    assert not any("switching" in t for t in texts)
 
 
-def test_emergency_with_com_low_bat_act_2_lands_where_it_is() -> None:
-    v = airborne(make(COM_LOW_BAT_ACT=2.0, COM_FAIL_ACT_T=0.0))
+def test_com_low_bat_act_2_lands_when_the_critical_levels_5_s_are_up() -> None:
+    # PX4 v1.16 SIH, the receiver of the receiver_lands_low_battery scenario: "Critical battery
+    # level: switching to Land in 5 seconds", the emergency level 1 s later, LAND at 5 s.
+    v = airborne(make(COM_LOW_BAT_ACT=2.0))
     z0 = float(v.truth.p_ned_m[2])
-    v.battery_drain(3.0, 100.0)
-    run_until(v, lambda: mode(v) == Px4Mode.LAND, 2.0, "land")
+    v.autopilot.status_texts.clear()
+    v.battery_drain(3.0, 2.0)
+    run_until(v, lambda: v.battery_percent < 7.0, 60.0, "critical")
+    t_land = run_until(v, lambda: mode(v) == Px4Mode.LAND, 10.0, "land")
+    assert t_land == pytest.approx(5.0, abs=0.1)
+    texts = [t for _, t in v.autopilot.status_texts]
+    assert texts == [
+        "Low battery level, return advised",
+        "Critical battery level: switching to Land in 5 seconds",
+        "Emergency battery level: switching to Land",
+    ]
     run(v, 3.0)
     assert float(v.truth.p_ned_m[2]) > z0 + 1.0  # coming down

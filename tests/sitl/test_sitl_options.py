@@ -80,3 +80,28 @@ def test_sim_only_faults_are_named() -> None:
     why = px4_incompatible(sc)
     assert why is not None and "gust" in why and "marker_occlusion" not in why
     assert px4_incompatible(Scenario()) is None  # the nominal scenario flies on PX4
+
+
+async def test_battery_drain_on_px4_sets_the_battery_simulators_parameters() -> None:
+    """On PX4 SITL the fault is two parameters of PX4's battery simulator, set through its
+    shell: the floor, and the drain time (seconds from full to empty) from the rate."""
+    import asyncio
+
+    from aerobridge.geometry import GeoPoint
+    from aerobridge.sim.px4_world import TruthVehicle
+
+    class _Sitl:
+        def __init__(self) -> None:
+            self.set: list[dict[str, float]] = []
+            self.done = asyncio.Event()
+
+        async def set_params(self, params: dict[str, float]) -> None:
+            self.set.append(dict(params))
+            self.done.set()
+
+    sitl = _Sitl()
+    home = GeoPoint(47.0, 8.0, 400.0)
+    v = TruthVehicle(lambda: None, home, home, lambda: 0.0, sitl=sitl)  # type: ignore[arg-type]
+    v.battery_drain(6.0, 20.0)
+    await asyncio.wait_for(sitl.done.wait(), 5.0)
+    assert sitl.set == [{"SIM_BAT_MIN_PCT": 6.0, "SIM_BAT_DRAIN": 5.0}]
