@@ -18,6 +18,7 @@ from aerobridge.clock import Clock
 from aerobridge.config import AppConfig
 from aerobridge.control.search import GpsUncertainty
 from aerobridge.geometry import HandoffSide, Vec3
+from aerobridge.link.messages import AbortReason, RejectReason
 from aerobridge.missions.ebs_journal import SortieJournal, SortieRecord
 from aerobridge.missions.ebs_state import OwnState
 from aerobridge.missions.ebs_tracker import ReceiverTracker
@@ -30,6 +31,7 @@ from aerobridge.missions.ports import (
     LinkMessage,
     MissionLink,
     PayloadPort,
+    Reason,
     ReceiverStatus,
     RequestVerdict,
 )
@@ -181,6 +183,28 @@ class RequestDesk:
 
     async def _on_request(self, inbound: Inbound, req: BatteryRequest) -> None:
         self.log.info("request.received", receiver=inbound.sender_id, request_id=req.request_id)
+        job = self.job
+        if (
+            job is not None
+            and job.receiver_id == inbound.sender_id
+            and req.request_id != job.request.request_id
+        ):
+            # The receiver we are serving asks anew: its app restarted (a retry keeps its id),
+            # and what it knew of our handoff went with it. The service ends here (the running
+            # phase aborts: back off, return); the new request waits until then.
+            self.log.warning(
+                "request.renewed_in_service",
+                receiver=inbound.sender_id,
+                request_id=req.request_id,
+                serving=job.request.request_id,
+            )
+            self.receiver_abort = HandoffAbort(
+                job.handoff_id,
+                Reason("receiver asked anew (restarted) during the service", AbortReason.PROTOCOL),
+            )
+            busy = Reason("busy: ending the handoff of your earlier request", RejectReason.BUSY)
+            await self.send(inbound.sender_id, RequestVerdict(req.request_id, False, busy))
+            return
         if any(j.receiver_id == inbound.sender_id for j in self.queue) or (
             self.job is not None and self.job.receiver_id == inbound.sender_id
         ):

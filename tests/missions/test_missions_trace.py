@@ -569,3 +569,30 @@ async def test_a_battery_that_never_leaves_its_slot_ends_the_handoff_with_nothin
     assert_slides_closed(world)
     assert await world.ebs_payload.slots() == (True, True, True)
     assert world.results["receiver"].safe_state is SafeState.HOLDING
+
+
+async def test_a_receiver_asking_anew_mid_service_ends_the_handoff() -> None:
+    """A new request id from the receiver being served is its app restarted (retries keep
+    their id): what it knew of the handoff is gone, so the EBS ends the service (backs off and
+    returns) and refuses the new request as busy meanwhile, instead of answering "already
+    accepted" and going on with a receiver that does not know it."""
+    from aerobridge.missions.ports import BatteryRequest
+
+    world = make_world(seed=3)
+    sent: list[asyncio.Task[None]] = []
+
+    def ask_anew(w: World) -> None:
+        ctx = w.receiver.ctx
+        status = ctx.status()
+        assert status is not None
+        again = BatteryRequest(123456, status.position, status.yaw_deg, 80.0, 0.0)
+        sent.append(asyncio.get_running_loop().create_task(ctx.link.send(ctx.ebs_id, again)))
+
+    logs = await _run_abort(world, "lock", ask_anew)
+    assert sent and sent[0].done()
+    renewed = next(e for e in logs if e["event"] == "request.renewed_in_service")
+    assert renewed["request_id"] == 123456
+    ebs = next(e for e in logs if e["event"] == "mission.aborted" and e["component"] == "ebs")
+    assert ebs["phase"] == "lock" and "receiver asked anew" in ebs["reason"]
+    assert world.results["ebs"].safe_state is SafeState.RETURNING
+    assert world.results["receiver"].safe_state is SafeState.HOLDING
