@@ -6,7 +6,9 @@ PX4's velocity loop against SIH's drag, EKF2-sized velocity, attitude and headin
 error) hover as receiver and EBS. The EBS runs the app's own pieces on its *estimated* state, as
 in the air: the relative-state filter (``control.estimator``) fed with board poses placed at
 their capture time, the lock law (``control.lock``: P + feed-forward + lag compensation +
-integral, saturated, rate limited), the NED-to-body conversion the flight layer sends. The
+integral, saturated, rate limited) through the safety envelope (``control.safety.control_step``:
+the keep-out and the speed caps near the receiver, as the app's setpoint path; the altitude floor
+off), the NED-to-body conversion the flight layer sends. The
 camera is the inverse of the app's chain on the *true* poses (the board tilted with the
 receiver, as ``sim.camera_server`` renders it), with a per-run mount misalignment (+-1 deg, issue 11), 1.5 mm / 0.3 deg pose noise
 (``../shared/reference/vision-facts.md``: 0.1-1.3 mm at 0.5-0.7 m) at 30 fps, 50 ms from
@@ -60,14 +62,18 @@ from aerobridge.control.lock import (
     LockIntegrator,
     VelocityCommand,
     junction_tilt_ned,
-    lock_command,
 )
 from aerobridge.control.relative import R_BODY_BOARD, CameraMount, OwnPose, observe_receiver
+from aerobridge.control.safety import SafetyMonitor, StepInputs, control_step
 from aerobridge.flight.convert import velocity_body_from_ned
 from aerobridge.geometry import R_ned_body, geodetic_from_ned
 from aerobridge.log import configure_logging
 from aerobridge.missions.ebs_dispense import gate_limits, slide_geometry
-from aerobridge.missions.ebs_setpoints import FEEDFORWARD_MAX_M_S, FEEDFORWARD_MAX_STD_M_S
+from aerobridge.missions.ebs_setpoints import (
+    FEEDFORWARD_MAX_M_S,
+    FEEDFORWARD_MAX_STD_M_S,
+    safety_limits,
+)
 from aerobridge.missions.ebs_tracker import _filter, camera_mount
 from aerobridge.sim.px4_autopilot import OffboardSetpoint
 from aerobridge.sim.px4_modes import Px4Mode
@@ -78,6 +84,7 @@ PHYSICS_DT_S = 0.005
 FRAME_BODY_NED = 8
 VELOCITY_AND_YAW_RATE = 0x5C7  # ignore position, acceleration, yaw (MAVSDK's body velocity)
 BOARD_UP_M = 0.06  # the board's centre above the receiver's reference point
+VISION_LATENCY_S = 0.05  # exposure to the filter
 
 
 @dataclass(frozen=True)
@@ -85,6 +92,9 @@ class GainSet:
     name: str
     gains: LockGains
     status_velocity_std_m_s: float | None  # None: the receiver's velocity is not fused
+    # The safety envelope's cap on the motion relative to the receiver while holding
+    # (horizontal, vertical m/s); None: the config's (``safety.hold_speed_m_s``).
+    hold_cap_m_s: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -221,6 +231,10 @@ def run_once(
     ff_filter = FeedforwardFilter()
     accel_ff = AccelFeedforward()
     gains = gs.gains
+    # No altitude floor: the bench's frames are not tied to a home the floor is defined above.
+    monitor = SafetyMonitor(replace(safety_limits(cfg), floor_down_m=None))
+    sc = cfg.mission.safety
+    hold_cap = gs.hold_cap_m_s or (sc.hold_speed_m_s, sc.hold_vertical_speed_m_s)
     # The slides: in the world as mounted round the receiver's body origin (the sim's board
     # offset, as aerobridge.sim.world_battery), in the app round the board centre (ebs_dispense).
     a = cfg.airframe
@@ -249,6 +263,7 @@ def run_once(
     prev: VelocityCommand | None = None
     offboard = False
     errs: list[float] = []
+    errs_hv: list[tuple[float, float]] = []  # horizontal distance, vertical (down) error
     jerrs: list[tuple[float, float, float]] = []
     gate_true: list[bool] = []
     jtilts: list[float] = []
@@ -291,7 +306,7 @@ def run_once(
                 tv = tv + rng.normal(0.0, 0.0015, 3)
                 ang = np.radians(rng.normal(0.0, 0.3, 3))
                 R = R @ R_ned_body(*np.degrees(ang))
-            pending.append((t + 0.05, (R, tv, t)))
+            pending.append((t + VISION_LATENCY_S, (R, tv, t)))
         while pending and pending[0][0] <= t:
             _, (R, tv, t_cap) = pending.pop(0)
             at = history.at(t_cap)
@@ -340,18 +355,26 @@ def run_once(
         target = target + jtrim.update(cam_junction_ned, ctrl_dt, gains)
         cam_junction_ned = None
         trim = integ.update(target - own.p_ned_m, ctrl_dt, gains)
-        cmd = lock_command(
-            target,
-            yaw_t,
-            own.p_ned_m,
-            own.yaw_deg,
-            v_ff,
+        # The law through the safety envelope, as the app's SetpointPath sends it (the keep-out,
+        # the speed caps near the receiver, the drift the setpoints do not explain).
+        drift = None
+        if est.velocity_std_m_s < FEEDFORWARD_MAX_STD_M_S:
+            drift = own.v_ned_m_s - est.v_ned_m_s - (prev.v_ned_m_s if prev else np.zeros(3))
+        cmd = control_step(
+            StepInputs(target, yaw_t, own.p_ned_m, own.yaw_deg, v_ff, own.v_ned_m_s, trim + v_lead),
             gains,
             prev,
             ctrl_dt,
-            own.v_ned_m_s,
-            trim + v_lead,
-        )
+            monitor,
+            est.p_ned_m,
+            est.vision_age_s,
+            True,
+            None,
+            hold_cap[0],
+            drift,
+            0.0,
+            hold_cap[1],
+        ).command
         prev = cmd
         body = velocity_body_from_ned(
             cmd.north_m_s, cmd.east_m_s, cmd.down_m_s, cmd.yaw_rate_deg_s, own.yaw_deg
@@ -373,9 +396,11 @@ def run_once(
                 offboard = ebs.autopilot.poll_pending_offboard(ebs.sim_time_s()) == 0
         # Ground truth: the EBS against the handoff pose of the true receiver.
         true_target, _ = handoff_target(board, rt.yaw_deg, geom)
-        e = float(np.linalg.norm(et.p_ned_m - true_target))
+        e_vec = et.p_ned_m - true_target
+        e = float(np.linalg.norm(e_vec))
         if t >= settle_s:
             errs.append(e)
+            errs_hv.append((float(np.hypot(e_vec[0], e_vec[1])), float(e_vec[2])))
         est_err = float(np.linalg.norm(target - own.p_ned_m))
         if est_err <= cfg.mission.lock_tolerance_m:
             within_since = t if within_since is None else within_since
@@ -388,6 +413,8 @@ def run_once(
     jrms = np.sqrt(np.mean(np.square(np.array(jerrs)), axis=0)) * 100
     return {
         "mean_cm": float(arr.mean() * 100),
+        "h_rms_cm": float(np.sqrt(np.mean(np.square([x[0] for x in errs_hv]))) * 100),
+        "v_rms_cm": float(np.sqrt(np.mean(np.square([x[1] for x in errs_hv]))) * 100),
         "p95_cm": float(np.percentile(arr, 95) * 100),
         "max_cm": float(arr.max() * 100),
         "within_1p5_pct": float((arr <= 0.015).mean() * 100),

@@ -84,6 +84,20 @@ class SafetyConfig(Section):
     near_vertical_speed_m_s: float = Field(
         0.3, gt=0, le=20, description="Vertical cap near the receiver"
     )
+    hold_speed_m_s: float = Field(
+        0.5,
+        gt=0,
+        le=20,
+        description="Holding the handoff pose: the horizontal cap on the motion relative to the "
+        "receiver instead of near_speed_m_s (the keep-out still applies). In 4 m/s wind with "
+        "1 m/s gusts the hold at 0.5 m/s lost the receiver by metres in scripts/bench_lock.py and "
+        "2 m/s (lock_gains 2 m/s, 6 m/s^2) kept it within 20 cm mean, but in the full simulated "
+        "handoff (windy_4mps) that authority took the EBS into the keep-out column (0.46 m): "
+        "kept at the approach's value until that is understood (docs/control.md)",
+    )
+    hold_vertical_speed_m_s: float = Field(
+        0.3, gt=0, le=20, description="Holding the handoff pose: the vertical cap likewise"
+    )
     vision_stale_s: float = Field(
         0.3,
         ge=0.001,
@@ -141,8 +155,8 @@ class LockGainsConfig(Section):
     # PX4 flies on its EKF's velocity, which on SIH is 0.36 m/s RMS off the truth (bench_vehicle):
     # the lock needs authority beyond that bias and beyond the receiver's own wander, or it
     # saturates and never closes (scripts/bench_lock.py: 0.5 m/s, 1.5 m/s^2 -> 37 cm mean in
-    # calm air on the PX4-like vehicle; 1.0 m/s, 0.6 m/s, 3 m/s^2 -> 5 cm). The safety monitor's
-    # near-receiver speed cap still applies on top.
+    # calm air on the PX4-like vehicle; 1.0 m/s, 0.6 m/s, 3 m/s^2 -> 5 cm). The safety
+    # envelope's hold caps (``safety.hold_speed_m_s``) apply on top.
     max_horizontal_speed_m_s: float = Field(1.0, gt=0, le=20)
     max_vertical_speed_m_s: float = Field(0.6, gt=0, le=20)
     max_yaw_rate_deg_s: float = Field(30.0, gt=0, le=360)

@@ -110,11 +110,14 @@ class SafetyMonitor:
         v_drift_ned_m_s: Vec3 | None = None,
         v_reference_ned_m_s: Vec3 | None = None,
         floor_shift_down_m: float = 0.0,
+        near_vertical_speed_m_s: float | None = None,
     ) -> SafetyDecision:
         """``keepout_radius_m``: the column's radius when it is not the configured one (the
         keep-out inflated by the GPS uncertainty before vision has the receiver);
         ``near_speed_m_s``: the speed cap near it when not the configured one (the search, whose
-        column already holds every place the receiver may be); ``v_drift_ned_m_s``: the
+        column already holds every place the receiver may be; the hold of the handoff pose,
+        whose law needs the authority to answer gusts), ``near_vertical_speed_m_s`` likewise
+        vertically; ``v_drift_ned_m_s``: the
         relative motion the setpoints do not explain (vision's relative velocity minus the last
         setpoint: the autopilot's velocity bias, the receiver's own drift), when known: the
         look-ahead and the escape then answer what the vehicle really does;
@@ -134,6 +137,8 @@ class SafetyMonitor:
             "keep-out radius": keepout_radius_m is None
             or (_finite(keepout_radius_m) and keepout_radius_m > 0),
             "speed cap": near_speed_m_s is None or (_finite(near_speed_m_s) and near_speed_m_s > 0),
+            "vertical speed cap": near_vertical_speed_m_s is None
+            or (_finite(near_vertical_speed_m_s) and near_vertical_speed_m_s > 0),
             "drift velocity": v_drift_ned_m_s is None or _finite(v_drift_ned_m_s, (3,)),
             "reference velocity": v_reference_ned_m_s is None or _finite(v_reference_ned_m_s, (3,)),
             "frame shift": _finite(floor_shift_down_m),
@@ -153,6 +158,7 @@ class SafetyMonitor:
                 v_drift_ned_m_s,
                 v_reference_ned_m_s,
                 floor_shift_down_m,
+                near_vertical_speed_m_s,
             )
         except (ValueError, IndexError, FloatingPointError) as err:
             return _hold(f"safety: bad input ({err})")
@@ -172,6 +178,7 @@ class SafetyMonitor:
         v_drift_ned_m_s: Vec3 | None,
         v_reference_ned_m_s: Vec3 | None,
         floor_shift_down_m: float = 0.0,
+        near_vertical_speed_m_s: float | None = None,
     ) -> SafetyDecision:
         lim = self.limits
         drift = np.zeros(3) if v_drift_ned_m_s is None else np.asarray(v_drift_ned_m_s)
@@ -207,12 +214,17 @@ class SafetyMonitor:
         if p_rec is not None:
             radius = lim.keepout_radius_m if keepout_radius_m is None else keepout_radius_m
             near_speed = lim.near_speed_m_s if near_speed_m_s is None else near_speed_m_s
+            near_vertical = (
+                lim.near_vertical_speed_m_s
+                if near_vertical_speed_m_s is None
+                else near_vertical_speed_m_s
+            )
             keepout = KeepOut(p_rec, radius)
             if r < lim.near_radius_m and not stale:
                 ref = (
                     np.zeros(3) if v_reference_ned_m_s is None else np.asarray(v_reference_ned_m_s)
                 )
-                capped = ref + saturate_ned(v - ref, near_speed, lim.near_vertical_speed_m_s)
+                capped = ref + saturate_ned(v - ref, near_speed, near_vertical)
                 if not np.allclose(capped, v):
                     action = "limited"
                 v = capped
@@ -283,6 +295,7 @@ def control_step(
     near_speed_m_s: float | None = None,
     v_drift_ned_m_s: Vec3 | None = None,
     floor_shift_down_m: float = 0.0,
+    near_vertical_speed_m_s: float | None = None,
 ) -> SafetyDecision:
     """The law, then the envelope, in one frame: the setpoint that goes to the vehicle."""
     cmd = lock_command(
@@ -308,4 +321,5 @@ def control_step(
         v_drift_ned_m_s,
         inputs.v_feedforward_ned_m_s,
         floor_shift_down_m,
+        near_vertical_speed_m_s,
     )

@@ -119,6 +119,19 @@ def lock_gains(cfg: Any) -> LockGains:
     )
 
 
+def envelope_caps(
+    safety: Any, holding: bool, keepout: KeepoutOverride | None, column_cap: float | None
+) -> tuple[float | None, float | None]:
+    """The safety envelope's speed caps near the receiver (horizontal, vertical; None: the
+    configured ``near_*`` ones) for one step. Holding the handoff pose round the receiver's own
+    column: ``safety.hold_*``, because the hold answers a gust through PX4's velocity loop by
+    asking, for a moment, for more than the gust's speed relative to the receiver, and the
+    approach's 0.5 m/s lost it by metres in 4 m/s wind (bench_lock). The keep-out still applies."""
+    if holding and keepout is None:
+        return safety.hold_speed_m_s, safety.hold_vertical_speed_m_s
+    return column_cap, None
+
+
 def safety_limits(cfg: AppConfig) -> SafetyLimits:
     s = cfg.mission.safety
     return SafetyLimits(
@@ -338,6 +351,7 @@ class SetpointPath:
             self.ff_filter.reset()
             trim = None
         centre, radius, cap = self._column(keepout)
+        cap, cap_vertical = envelope_caps(self.m.safety, holding and locking, keepout, cap)
         decision = control_step(
             StepInputs(
                 p_target_ned_m,
@@ -359,6 +373,7 @@ class SetpointPath:
             cap,
             drift := self._drift_velocity(keepout, own.v_ned_m_s, est),
             self._frame_shift_down_m(),
+            cap_vertical,
         )
         await self._send(decision, own.yaw_deg, drift)
         err = float(np.linalg.norm(np.asarray(p_target_ned_m) - own.p_ned_m))

@@ -468,3 +468,67 @@ def test_the_floor_is_judged_in_the_autopilots_frame_not_the_dead_reckoned_one()
     assert low2.action == "floor" and low2.command.down_m_s < 0
     bad = MON.filter(down, p_dr, None, None, False, floor_shift_down_m=math.nan)
     assert bad.action == "hold"
+
+
+def test_a_vertical_cap_given_replaces_the_configured_one_and_the_keepout_still_applies() -> None:
+    rec = np.array([0.0, 0.0, -8.0])
+    p = np.array([-1.5, 0.0, -9.0])
+    fast = VelocityCommand(0.0, 0.0, -1.0, 0.0)
+    d = MON.filter(fast, p, rec, 0.0, True, near_vertical_speed_m_s=0.6)
+    assert d.action == "limited" and d.command.down_m_s == pytest.approx(-0.6)
+    assert MON.filter(fast, p, rec, 0.0, True).command.down_m_s == pytest.approx(
+        -LIMITS.near_vertical_speed_m_s
+    )
+    # A generous cap does not open the column: 2 m/s straight at the receiver from 0.45 m.
+    inside = np.array([-0.45, 0.0, -8.5])
+    at_it = VelocityCommand(2.0, 0.0, 0.0, 0.0)
+    d = MON.filter(at_it, inside, rec, 0.0, True, near_speed_m_s=2.0, near_vertical_speed_m_s=0.6)
+    assert d.action == "keepout" and d.command.north_m_s <= 1e-9
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        assert MON.filter(fast, p, rec, 0.0, True, near_vertical_speed_m_s=bad).action == "hold"
+
+
+def test_only_the_hold_round_the_receivers_column_gets_the_hold_caps() -> None:
+    from aerobridge.config.mission import SafetyConfig
+    from aerobridge.missions.ebs_setpoints import KeepoutOverride, envelope_caps
+
+    s = SafetyConfig(hold_speed_m_s=2.0, hold_vertical_speed_m_s=0.6)
+    assert envelope_caps(s, True, None, None) == (2.0, 0.6)
+    assert envelope_caps(s, False, None, None) == (None, None)
+    search = KeepoutOverride(np.zeros(3), 2.0, 0.3)
+    assert envelope_caps(s, True, search, 0.3) == (0.3, None)
+
+
+def _hold_in_a_gust(near_speed: float | None, near_vertical: float | None) -> float:
+    """The hold's law through the envelope on a PX4-like velocity loop (PX4's P 1.8 on SIH's
+    drag of 1 /s), a 1 m/s gust step along the line to the receiver: the worst error."""
+    rec = np.array([0.0, 0.0, -8.0])
+    target = rec + np.array([-0.5, 0.0, -0.5])
+    gains = LockGains(
+        kp_position_1_s=8.0,
+        max_horizontal_speed_m_s=2.0,
+        max_vertical_speed_m_s=0.6,
+        max_accel_m_s2=6.0,
+        kv_velocity=3.0,
+    )
+    p, v, wind = target.copy(), np.zeros(3), np.array([1.0, 0.0, 0.0])
+    prev: VelocityCommand | None = None
+    dt, worst = 0.01, 0.0
+    for _ in range(500):
+        cmd = lock_command(target, 0.0, p, 0.0, np.zeros(3), gains, prev, dt, v)
+        d = MON.filter(
+            cmd, p, rec, 0.0, True, near_speed_m_s=near_speed, near_vertical_speed_m_s=near_vertical
+        )
+        prev = d.command
+        a = 1.8 * (d.command.v_ned_m_s - v) - 1.0 * (v - wind)
+        v = v + a * dt
+        p = p + v * dt
+        worst = max(worst, float(np.linalg.norm(p - target)))
+    return worst
+
+
+def test_a_wider_hold_cap_keeps_it_within_centimetres_of_the_pose_in_a_gust() -> None:
+    held = _hold_in_a_gust(2.0, 0.6)
+    capped = _hold_in_a_gust(None, None)  # the approach's 0.5 m/s
+    assert held < 0.1, held
+    assert capped > 2 * held, (capped, held)
