@@ -109,8 +109,12 @@ class EbsMission:
                 Outcome.INTERRUPTED,
                 Reason(f"stop requested: {ctx.stop_reason}", AbortReason.OPERATOR),
             )
+        # The EBS's own vehicle is the cause of these: the receiver is told VEHICLE, not OTHER.
         if not own.telemetry_fresh():
-            return PhaseResult(Outcome.INTERRUPTED, "vehicle connection lost: telemetry stale")
+            return PhaseResult(
+                Outcome.INTERRUPTED,
+                Reason("vehicle connection lost: telemetry stale", AbortReason.VEHICLE),
+            )
         if phase.requires_offboard:
             lost = own.offboard_lost()
             if lost is not None:
@@ -119,7 +123,7 @@ class EbsMission:
             if phase.airborne:
                 fault = own.airborne_fault()
                 if fault is not None:
-                    return PhaseResult(Outcome.INTERRUPTED, fault)
+                    return PhaseResult(Outcome.INTERRUPTED, Reason(fault, AbortReason.VEHICLE))
             if phase.expected_modes is not None and not phase.requires_offboard:
                 fault = own.mode_fault(phase.expected_modes)
                 if fault is not None:
@@ -141,7 +145,11 @@ class EbsMission:
         limit = ctx.m.safety.battery_abort_percent
         if not phase.is_abort and own.in_air() and own.battery_percent() < limit:
             return PhaseResult(
-                Outcome.INTERRUPTED, f"battery low: {own.battery_percent():.0f} % < {limit:.0f} %"
+                Outcome.INTERRUPTED,
+                Reason(
+                    f"battery low: {own.battery_percent():.0f} % < {limit:.0f} %",
+                    AbortReason.VEHICLE,
+                ),
             )
         return None
 

@@ -16,6 +16,7 @@ import contextlib
 import os
 import socket
 import tempfile
+import warnings
 from collections.abc import AsyncIterator, Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -264,8 +265,19 @@ async def vehicle(
         await v.close()
 
 
+# How long a PX4 just landed and reset may take to be ready to arm again before the next test
+# gets a fresh one instead.
+READY_AFTER_RESET_S = 20.0
+
+
 async def reset_for_next_test(v: MavsdkVehicle, target: Target, holder: SessionPx4) -> None:
-    """One PX4 serves every test in turn: leave it landed, disarmed and in HOLD, or restart it."""
+    """One PX4 serves every test in turn: leave it landed, disarmed, in HOLD and ready to arm,
+    or restart it.
+
+    Ready, not only landed: once a stall of the 2-core host has let PX4's barometer and compass
+    go stale, PX4 keeps them failed ("No valid data from barometer 0", no position estimate) and
+    every later test on that PX4 failed in its setup (CI, 2026-12-21: one goto denied, then five
+    setup errors and a failure in a row)."""
     try:
         await v.land_and_reset(120.0)
     except FlightError:
@@ -275,6 +287,16 @@ async def reset_for_next_test(v: MavsdkVehicle, target: Target, holder: SessionP
             await v.close()
         holder.restart()  # the next sitl test gets a fresh PX4
         raise
+    if target.px4 is None:
+        return
+    try:
+        await v.wait_until_ready(READY_AFTER_RESET_S)
+    except FlightError as err:
+        # The test's own verdict stands; the next one gets a PX4 that can fly.
+        warnings.warn(f"PX4 SITL not ready after the test, restarted: {err}", stacklevel=1)
+        with contextlib.suppress(Exception):
+            await v.close()
+        holder.restart()
 
 
 @pytest.fixture

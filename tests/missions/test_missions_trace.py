@@ -13,9 +13,10 @@ import pytest
 from structlog.testing import capture_logs
 
 from aerobridge.flight.types import FlightMode
+from aerobridge.link.messages import AbortReason
 from aerobridge.missions.fakes import PayloadFaults
 from aerobridge.missions.outcomes import SafeState
-from aerobridge.missions.ports import SlideState
+from aerobridge.missions.ports import HandoffAbort, SlideState
 from tests.missions.missions_world import World, make_world, start_receiver_flying
 
 Logs = Sequence[MutableMapping[str, Any]]
@@ -202,6 +203,18 @@ async def _run_abort(world: World, phase: str, action: Callable[[World], None]) 
     return logs
 
 
+# The abort code the EBS gives the receiver for each of the abort paths below.
+ABORT_CODES = {
+    "link lost": AbortReason.PEER_LOST,
+    "offboard deactivated": AbortReason.AUTOPILOT,
+    "vehicle connection lost": AbortReason.VEHICLE,
+    "battery low": AbortReason.VEHICLE,
+    "stop requested": AbortReason.OPERATOR,
+    "vehicle disarmed": AbortReason.VEHICLE,
+    "unexpected flight mode posctl": AbortReason.AUTOPILOT,
+}
+
+
 @pytest.mark.parametrize(
     ("phase", "fault", "failed_phase", "result", "safe_state", "reason"),
     [
@@ -327,6 +340,10 @@ async def test_ebs_abort_paths(
     assert world.rec_vehicle.truth.mode is FlightMode.HOLD
     if safe_state == "returning":
         assert world.ebs_vehicle.truth.mode is FlightMode.RETURN_TO_LAUNCH
+    # What the receiver was told, typed: never OTHER for a cause the EBS knows.
+    told = [m for _, m in world.net.endpoints[1].sent if isinstance(m, HandoffAbort)]
+    if told:
+        assert told[-1].code is ABORT_CODES[reason], (told[-1].reason, told[-1].code)
 
 
 async def test_marker_lost_for_good_backs_out_once_then_returns() -> None:
