@@ -123,11 +123,26 @@ class RelativeStateFilter:
     def reset(self) -> None:
         self._s = None
 
-    def shift_frame(self, delta_ned_m: Vec3) -> None:
+    def shift_frame(
+        self,
+        delta_ned_m: Vec3,
+        v_ned_m_s: Vec3 | None = None,
+        velocity_std_m_s: float = 0.5,
+    ) -> None:
         """The own pose's frame moved by ``delta_ned_m`` (dead reckoning given up for GPS): the
-        receiver's position state moves with it; its velocity and covariance are unchanged."""
-        if self._s is not None:
-            self._s.x[0:3] = self._s.x[0:3] + np.asarray(delta_ned_m, dtype=np.float64)
+        receiver's position state moves with it. ``v_ned_m_s``: its velocity in the new frame,
+        uncertain by ``velocity_std_m_s`` (None: kept). The velocity a dead-reckoned frame sees
+        is the receiver's own plus our velocity estimate's bias, which the GPS frame does not
+        have: kept, the estimate would coast away at that bias while the board is out of view."""
+        s = self._s
+        if s is None:
+            return
+        s.x[0:3] = s.x[0:3] + np.asarray(delta_ned_m, dtype=np.float64)
+        if v_ned_m_s is not None:
+            s.x[3:6] = np.asarray(v_ned_m_s, dtype=np.float64)
+            s.P[3:6, :] = 0.0
+            s.P[:, 3:6] = 0.0
+            s.P[3:6, 3:6] = np.eye(3) * velocity_std_m_s**2
 
     @property
     def initialised(self) -> bool:

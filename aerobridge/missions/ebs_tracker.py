@@ -24,6 +24,9 @@ from aerobridge.geometry import Vec3
 from aerobridge.missions.ebs_state import OwnState
 from aerobridge.missions.ports import PoseSource, ReceiverStatus, VisionUnavailable
 
+# Blind on GPS: how uncertain the receiver's velocity is taken to be (the filter's first guess).
+BLIND_VELOCITY_STD_M_S = 0.5
+
 
 def camera_mount(cfg: AppConfig) -> CameraMount:
     mount = cfg.camera.mount
@@ -127,10 +130,13 @@ class ReceiverTracker:
         m/s on PX4-like estimators) with nothing to correct it, so a point fixed in it (where
         the receiver was last seen) walks away from the real one; in the fault suite a
         re-acquire flown that way took the EBS 0.3 m *under* the receiver. The GPS position
-        wanders centimetres per second instead. ``resume_dead_reckoning`` when seen again."""
+        wanders centimetres per second instead. The receiver's velocity goes too: in the
+        dead-reckoned frame it carried that bias, and coasting on it the estimate walked away
+        just the same (a hovering receiver: zero, as uncertain as the filter's first guess; its
+        own reports correct it). ``resume_dead_reckoning`` when seen again."""
         if not self.own.dead_reckoning:
             return
-        self.filter.shift_frame(self.own.frame_shift_ned_m)
+        self.filter.shift_frame(self.own.frame_shift_ned_m, np.zeros(3), BLIND_VELOCITY_STD_M_S)
         self.own.stop_dead_reckoning()
 
     def resume_dead_reckoning(self) -> None:

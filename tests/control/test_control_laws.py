@@ -532,3 +532,21 @@ def test_a_wider_hold_cap_keeps_it_within_centimetres_of_the_pose_in_a_gust() ->
     capped = _hold_in_a_gust(None, None)  # the approach's 0.5 m/s
     assert held < 0.1, held
     assert capped > 2 * held, (capped, held)
+
+
+def test_a_frame_shift_may_replace_the_receivers_velocity() -> None:
+    f = RelativeStateFilter(FilterParams())
+    for k in range(30):  # seen moving east at 0.4 m/s (a dead-reckoned frame's bias)
+        t = k / 30.0
+        f.update_vision(ReceiverObservation(t, np.array([1.0, 0.4 * t, -5.0]), 0.0))
+    before = f.estimate(1.0)
+    assert before is not None and before.v_ned_m_s[1] == pytest.approx(0.4, abs=0.05)
+    f.shift_frame(np.array([0.0, -2.0, 0.0]))  # velocity kept
+    kept = f.estimate(1.0)
+    assert kept is not None and kept.v_ned_m_s[1] == pytest.approx(0.4, abs=0.05)
+    assert kept.p_ned_m[1] == pytest.approx(before.p_ned_m[1] - 2.0, abs=1e-9)
+    f.shift_frame(np.zeros(3), np.zeros(3), 0.5)
+    later = f.estimate(6.0)
+    assert later is not None and np.allclose(later.v_ned_m_s, 0.0)
+    assert later.p_ned_m[1] == pytest.approx(kept.p_ned_m[1], abs=0.02)  # no coasting
+    assert later.velocity_std_m_s >= 0.5

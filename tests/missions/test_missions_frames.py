@@ -153,12 +153,17 @@ def test_blind_the_ebs_flies_on_gps_with_the_receiver_converted_and_resumes_afte
     assert not own.dead_reckoning
     est = tracker.estimate()
     assert est is not None and np.allclose(est.p_ned_m, truth, atol=0.05)
-    # 10 s more blind: on GPS our pose does not walk away from that point.
+    # 10 s more blind: on GPS our pose does not walk away from that point, nor does the
+    # receiver's estimate (it coasted 4 m up on the dead-reckoned frame's 0.4 m/s before).
     for _ in range(200):
         vehicle.step(0.05)
         own.update()
     pose = own.pose()
     assert pose is not None and np.allclose(pose.p_ned_m, vehicle.p_ned_m, atol=1e-6)
+    est = tracker.estimate()
+    assert est is not None
+    assert np.allclose(est.p_ned_m, truth, atol=0.1), est.p_ned_m - truth
+    assert est.velocity_std_m_s >= 0.2  # not trusted for the feed-forward while blind
     tracker.fly_blind_on_gps()  # a second call changes nothing
     assert tracker.estimate() is not None
     tracker.resume_dead_reckoning()
