@@ -232,6 +232,35 @@ def backoff_point(p_ebs_ned_m: Vec3, p_receiver_ned_m: Vec3, up_m: float, out_m:
     return point_at(p_receiver_ned_m, az, r + out_m, float(p_ebs_ned_m[2]) - up_m)
 
 
+def lookout_point(
+    p_ebs_ned_m: Vec3,
+    ebs_yaw_deg: float,
+    p_receiver_ned_m: Vec3,
+    radius_m: float,
+    camera_pitch_down_deg: float,
+) -> Vec3:
+    """Where to look for a receiver lost from view: on the line from it to the EBS, on the
+    camera's slope above it, at ``radius_m`` or where the EBS already is if that is further --
+    never nearer the receiver than the EBS is (the EBS flies there blind). Straight above or
+    below it: out the way the EBS faces from."""
+    away = np.asarray(p_ebs_ned_m[0:2], dtype=np.float64) - p_receiver_ned_m[0:2]
+    r_now = math.hypot(float(away[0]), float(away[1]))
+    if r_now < 0.05:
+        yaw = math.radians(ebs_yaw_deg)
+        away, r_now = np.array([-math.cos(yaw), -math.sin(yaw)]), 0.0
+    else:
+        away = away / r_now
+    r = max(radius_m, r_now)
+    slope = math.tan(math.radians(camera_pitch_down_deg))
+    return np.array(
+        [
+            float(p_receiver_ned_m[0] + away[0] * r),
+            float(p_receiver_ned_m[1] + away[1] * r),
+            float(p_receiver_ned_m[2]) - r * slope,
+        ]
+    )
+
+
 def handoff_target(
     p_receiver_ned_m: Vec3, receiver_yaw_deg: float, geom: ApproachGeometry
 ) -> tuple[Vec3, float]:

@@ -144,6 +144,19 @@ class RelativeStateFilter:
             s.P[:, 3:6] = 0.0
             s.P[3:6, 3:6] = np.eye(3) * velocity_std_m_s**2
 
+    def hold_at(self, p_ned_m: Vec3, velocity_std_m_s: float) -> None:
+        """Out of view: the receiver taken to hover where it was last seen (``p_ned_m``, in the
+        frame the filter is in from now on), its velocity zero and uncertain by
+        ``velocity_std_m_s``; the position's uncertainty is kept."""
+        s = self._s
+        if s is None:
+            return
+        s.x[0:3] = np.asarray(p_ned_m, dtype=np.float64)
+        s.x[3:6] = 0.0
+        s.P[3:6, :] = 0.0
+        s.P[:, 3:6] = 0.0
+        s.P[3:6, 3:6] = np.eye(3) * velocity_std_m_s**2
+
     @property
     def initialised(self) -> bool:
         return self._s is not None

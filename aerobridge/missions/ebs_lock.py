@@ -5,23 +5,26 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from aerobridge.control.approach import (
     bearing_deg,
     glide_carrot,
     go_round_carrot,
+    lookout_point,
     side_error_deg,
 )
 from aerobridge.missions.ebs_aborts import abort_near_receiver
 from aerobridge.missions.ebs_base import OFFBOARD_MODES, EbsPhase
 from aerobridge.missions.ebs_context import EbsContext
 from aerobridge.missions.ebs_setpoints import KeepoutOverride
+from aerobridge.missions.ebs_tracker import BLIND_DRIFT_MAX_M
 from aerobridge.missions.outcomes import SUCCESS, Outcome, PhaseResult, SafeState
 from aerobridge.missions.runner import Phase
 
 # Inside this of the receiver's axis the glide in stops for stale vision.
 GLIDE_BLIND_RADIUS_M = 1.5
+# The re-acquire's lookout: outside the blind column at its widest by this much (the EBS at
+# 1 m/s stops in about 0.5 m through PX4's velocity lag and its own EKF's).
+LOOKOUT_STOP_MARGIN_M = 0.5
 
 
 class Lock(EbsPhase):
@@ -135,8 +138,8 @@ class Lock(EbsPhase):
 
 class Reacquire(EbsPhase):
     """The marker went out of view in the lock: back out from the receiver's last seen position
-    along the line to the EBS, to twice the glide-end radius on the camera's slope (the view
-    then spans about three metres round it), facing it, until the track is confirmed again; the
+    along the line to the EBS (never in: blind, nothing but the column keeps us off it) to the
+    lookout radius on the camera's slope, facing it, until the track is confirmed again; the
     lock then glides in afresh. The column round the last seen position is kept, widened by how
     far a hovering receiver may have drifted meanwhile."""
 
@@ -145,7 +148,6 @@ class Reacquire(EbsPhase):
     needs_receiver = True
     requires_offboard = True
     expected_modes = OFFBOARD_MODES
-    drift_m_s = 0.3  # a GPS-holding receiver's wander (PX4 SIH: 0.2 m/s RMS)
 
     def __init__(self, ctx: EbsContext) -> None:
         super().__init__(ctx)
@@ -153,37 +155,42 @@ class Reacquire(EbsPhase):
 
     async def entry(self) -> PhaseResult | None:
         ctx = self.ctx
-        # Blind: fly on GPS, the receiver's estimate converted with it (``fly_blind_on_gps``).
+        # Blind: fly on GPS, the receiver put where it was last seen (``fly_blind_on_gps``).
         ctx.tracker.fly_blind_on_gps()
-        est = ctx.tracker.estimate()
+        seen = ctx.tracker.seen
         own = ctx.own.pose()
-        if est is None or own is None:
+        if seen is None or own is None:
             return PhaseResult(Outcome.TIMEOUT, "no last position of the receiver to look from")
-        # Where it was last seen, not the filter's prediction (that coasts on a stale velocity).
-        self.last_seen = est.p_ned_m - est.v_ned_m_s * est.vision_age_s
-        self.t_lost = ctx.clock.now() - est.vision_age_s
+        self.last_seen = seen.value
+        self.t_lost = seen.t_rx_s
         self.accepted_at_entry = ctx.tracker.vision_accepted
-        h = ctx.m.handoff
-        r = 2.0 * max(h.glide_end_distance_m, ctx.m.ebs.go_round_radius_m)
-        away = own.p_ned_m[0:2] - self.last_seen[0:2]
-        n = math.hypot(float(away[0]), float(away[1]))
-        if n < 0.05:  # straight above or below: back out the way the EBS faces from
-            yaw = math.radians(own.yaw_deg)
-            away, n = np.array([-math.cos(yaw), -math.sin(yaw)]), 1.0
-        slope = math.tan(math.radians(ctx.cfg.camera.mount.pitch_down_deg))
-        self.lookout = np.array(
-            [
-                self.last_seen[0] + away[0] / n * r,
-                self.last_seen[1] + away[1] / n * r,
-                self.last_seen[2] - r * slope,
-            ]
+        self.lookout = lookout_point(
+            own.p_ned_m,
+            own.yaw_deg,
+            self.last_seen,
+            self._lookout_radius_m(),
+            ctx.cfg.camera.mount.pitch_down_deg,
         )
         ctx.log.info(
             "lock.reacquire",
-            lost_s=round(est.vision_age_s, 2),
+            lost_s=round(ctx.clock.now() - self.t_lost, 2),
             lookout_ned_m=[round(float(x), 2) for x in self.lookout],
+            last_seen_ned_m=[round(float(x), 2) for x in self.last_seen],
+            own_ned_m=[round(float(x), 2) for x in own.p_ned_m],
         )
         return None
+
+    def _lookout_radius_m(self) -> float:
+        """Twice the glide end (the view then spans about three metres round the receiver),
+        and outside the column at its widest by a stopping distance: at twice the glide end
+        alone (1.6 m) the lookout was 0.15 m outside the grown column, and the EBS, coming in
+        at 1 m/s on an EKF that lags the truth, ran 1.6 m past it and over the receiver
+        (occlusion_10s_lock: 0.09 m from its axis, 3.7 m above)."""
+        m = self.ctx.m
+        s = m.safety
+        widest = s.keepout_radius_m + s.keepout_margin_m + BLIND_DRIFT_MAX_M
+        glide = 2.0 * max(m.handoff.glide_end_distance_m, m.ebs.go_round_radius_m)
+        return max(glide, widest + LOOKOUT_STOP_MARGIN_M)
 
     async def step(self, now_s: float, dt_s: float) -> PhaseResult | None:
         ctx = self.ctx
@@ -199,7 +206,7 @@ class Reacquire(EbsPhase):
             ctx.tracker.resume_dead_reckoning()
             return SUCCESS
         s = ctx.m.safety
-        drift = min(1.0, self.drift_m_s * (now_s - self.t_lost))
+        drift = ctx.tracker.blind_drift_m(now_s)
         column = KeepoutOverride(self.last_seen, s.keepout_radius_m + s.keepout_margin_m + drift)
         own = ctx.own.pose()
         yaw = 0.0 if own is None else bearing_deg(own.p_ned_m, self.last_seen)

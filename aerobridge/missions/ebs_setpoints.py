@@ -219,11 +219,13 @@ class SetpointPath:
         job = self.desk.job
         if job is None:
             return None, None, None
-        # Vision stopped for this job (an abort's back-off): we fly on GPS, so does the column.
+        s = self.m.safety
+        # Vision stopped for this job (an abort's back-off): we fly on GPS, so does the column,
+        # round where the receiver was last seen and grown by how far it may have gone since.
         seen = self.tracker.receiver_gps_ned_m(job.handoff_id)
         if seen is not None:
-            return seen, None, None
-        s = self.m.safety
+            grown = s.keepout_radius_m + s.keepout_margin_m
+            return seen, grown + self.tracker.blind_drift_m(self.clock.now()), None
         clearance = s.keepout_radius_m + s.keepout_margin_m + self.m.search.drift_margin_m
         return job.p_receiver_ned_m, job.uncertainty.radius_m + clearance, None
 

@@ -18,7 +18,7 @@ from aerobridge.clock import Clock
 from aerobridge.config import AppConfig
 from aerobridge.control.dispense_gate import RelativeSample, relative_sample
 from aerobridge.control.estimator import FilterParams, ReceiverEstimate, RelativeStateFilter
-from aerobridge.control.relative import CameraMount, observe_receiver
+from aerobridge.control.relative import CameraMount, ReceiverObservation, observe_receiver
 from aerobridge.flight.types import Stamped
 from aerobridge.geometry import Vec3
 from aerobridge.missions.ebs_state import OwnState
@@ -26,6 +26,10 @@ from aerobridge.missions.ports import PoseSource, ReceiverStatus, VisionUnavaila
 
 # Blind on GPS: how uncertain the receiver's velocity is taken to be (the filter's first guess).
 BLIND_VELOCITY_STD_M_S = 0.5
+# Out of view, a GPS-holding receiver wanders (PX4 SIH: 0.2 m/s RMS); the column round where it
+# was last seen grows at this pace, up to the most it is taken to have gone.
+BLIND_DRIFT_M_S = 0.3
+BLIND_DRIFT_MAX_M = 1.0
 
 
 def camera_mount(cfg: AppConfig) -> CameraMount:
@@ -72,8 +76,10 @@ class ReceiverTracker:
         self._t_status_fused = -float("inf")
         # The receiver relative to the EBS, pose by pose, for the dispense gate (10 s at 30 fps).
         self.relative: deque[RelativeSample] = deque(maxlen=300)
-        # Where vision last put the receiver, in the GPS frame (set when vision stops).
-        self.last_gps_ned_m: Vec3 | None = None
+        # Where vision last put the receiver, in the GPS frame, converted as it was seen (the
+        # frame shift of that moment: the dead-reckoned frame parts from GPS at our EKF's
+        # velocity bias, 0.8 m in the 2 s a lost marker takes to end the lock), and when.
+        self.seen: Stamped[Vec3] | None = None
         self.vision_key: object = None
 
     # --- reports ------------------------------------------------------------------------------
@@ -103,19 +109,38 @@ class ReceiverTracker:
 
     def receiver_gps_ned_m(self, key: object = None) -> Vec3 | None:
         """The receiver vision was started for with ``key`` (the job's handoff id), in the GPS
-        frame: the vision estimate while vision runs, else where it last put it; None if it
+        frame: the vision estimate while vision runs and sees it, else where it was last seen
+        (not the estimate coasting on: out of view its velocity is our own EKF's bias as much
+        as the receiver's, and a back-off planned from it went over the receiver); None if it
         never did, or for another key (another receiver)."""
         if key != self.vision_key:
             return None
         est = self.estimate()
-        if self.vision_active and est is not None:
+        fresh = self.cfg.mission.safety.vision_stale_s
+        if self.vision_active and est is not None and est.vision_age_s <= fresh:
             return self.own.to_gps_frame(est.p_ned_m)
-        return self.last_gps_ned_m
+        return None if self.seen is None else self.seen.value.copy()
+
+    def blind_drift_m(self, now_s: float) -> float:
+        """How far the receiver may have wandered since it was last seen (0 if never seen)."""
+        if self.seen is None:
+            return 0.0
+        return min(BLIND_DRIFT_MAX_M, BLIND_DRIFT_M_S * max(0.0, now_s - self.seen.t_rx_s))
+
+    def fuse_observation(self, obs: ReceiverObservation) -> bool:
+        """A board pose into the filter; accepted, where it put the receiver is kept (GPS
+        frame) as where it was last seen."""
+        accepted = self.filter.update_vision(obs)
+        if accepted:
+            est = self.filter.estimate(obs.t_capture_s)
+            if est is not None:
+                self.seen = Stamped(self.own.to_gps_frame(est.p_ned_m), obs.t_capture_s)
+        return accepted
 
     def start_vision(self, key: object = None) -> None:
         """From now on fuse board poses (and fly on the dead-reckoned own position); ``key``
         names the receiver (the job's handoff id)."""
-        self.last_gps_ned_m = None
+        self.seen = None
         self.vision_key = key
         self.filter.reset()
         self.relative.clear()
@@ -133,10 +158,15 @@ class ReceiverTracker:
         wanders centimetres per second instead. The receiver's velocity goes too: in the
         dead-reckoned frame it carried that bias, and coasting on it the estimate walked away
         just the same (a hovering receiver: zero, as uncertain as the filter's first guess; its
-        own reports correct it). ``resume_dead_reckoning`` when seen again."""
+        own reports correct it). It is put where it was last seen, converted as it was then:
+        converted now, it would be off by the bias times the time since (0.8 m in the 2 s a
+        lost marker takes to end the lock). ``resume_dead_reckoning`` when seen again."""
         if not self.own.dead_reckoning:
             return
-        self.filter.shift_frame(self.own.frame_shift_ned_m, np.zeros(3), BLIND_VELOCITY_STD_M_S)
+        if self.seen is not None:
+            self.filter.hold_at(self.seen.value, BLIND_VELOCITY_STD_M_S)
+        else:
+            self.filter.shift_frame(self.own.frame_shift_ned_m, np.zeros(3), BLIND_VELOCITY_STD_M_S)
         self.own.stop_dead_reckoning()
 
     def resume_dead_reckoning(self) -> None:
@@ -146,10 +176,7 @@ class ReceiverTracker:
             self.own.start_dead_reckoning()
 
     def stop_vision(self) -> None:
-        est = self.estimate()
-        if self.vision_active and est is not None:
-            # Read before the own position leaves the dead-reckoned frame the estimate is in.
-            self.last_gps_ned_m = self.own.to_gps_frame(est.p_ned_m)
+        """No more board poses; ``receiver_gps_ned_m`` is where the receiver was last seen."""
         self.vision_active = False
         self.poses.set_localising(False)
         self.own.stop_dead_reckoning()
@@ -183,7 +210,7 @@ class ReceiverTracker:
             if own is None:
                 continue
             obs = observe_receiver(pose.R_cam_board, pose.t_cam_board_m, own, self.mount)
-            accepted = self.filter.update_vision(obs)
+            accepted = self.fuse_observation(obs)
             # Every pose, accepted or not: a pose the filter doubts can only hold the gate shut.
             self.relative.append(
                 relative_sample(

@@ -126,7 +126,9 @@ def camera_board_pose(
     """
     m = geom.mount
     r_cam_body = R_body_cam(m.pitch_down_deg, m.yaw_deg).T
-    if R_nominal_true is not None:
+    # An identity misalignment is skipped, not multiplied: through it the board's position came
+    # out 1.6e-17 m off on numpy 2.4.6, and the ideal camera must be the app's exactly.
+    if R_nominal_true is not None and not np.array_equal(R_nominal_true, np.eye(3)):
         r_cam_body = np.asarray(R_nominal_true).T @ r_cam_body
     r_ned_e = R_ned_body(ebs.roll_deg, ebs.pitch_deg, ebs.yaw_deg)
     r_ned_r = R_ned_body(receiver.roll_deg, receiver.pitch_deg, receiver.yaw_deg)

@@ -13,6 +13,7 @@ from aerobridge.control.approach import (
     arc_legs,
     backoff_point,
     go_round_carrot,
+    lookout_point,
     plan_approach,
     side_error_deg,
 )
@@ -159,3 +160,51 @@ def test_backoff_keeps_clear() -> None:
     assert math.isclose(k.horizontal_distance(b), 2.0)
     assert math.isclose(b[2], -9.5)
     assert k.segment_clear(ebs, b)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    coord,
+    coord,
+    st.floats(-30.0, 0.0),
+    small,
+    small,
+    st.floats(-15.0, 0.0),
+    yaw,
+    st.floats(0.5, 4.0),
+    st.floats(20.0, 70.0),
+)
+def test_the_lookout_is_never_nearer_the_receiver_than_the_ebs(
+    rn: float,
+    re: float,
+    rd: float,
+    dn: float,
+    de: float,
+    dd: float,
+    yaw_deg: float,
+    radius: float,
+    pitch: float,
+) -> None:
+    """Blind, the EBS flies to the lookout with only the column to keep it off the receiver:
+    the lookout is on the EBS's side, at the radius or where the EBS already is if further,
+    on the camera's slope, and the straight line there never comes nearer the axis."""
+    rec = np.array([rn, re, rd])
+    ebs = rec + np.array([dn, de, dd])
+    p = lookout_point(ebs, yaw_deg, rec, radius, pitch)
+    k = KeepOut(rec, 0.1)
+    r_ebs, r_p = k.horizontal_distance(ebs), k.horizontal_distance(p)
+    assert r_p >= radius - 1e-9
+    assert r_p >= r_ebs - 1e-9
+    assert math.isclose(float(rec[2] - p[2]), r_p * math.tan(math.radians(pitch)), abs_tol=1e-9)
+    # Radially out (or straight out the back when over it): no point of the leg is nearer.
+    for f in np.linspace(0.0, 1.0, 11):
+        assert k.horizontal_distance(ebs + f * (p - ebs)) >= min(r_ebs, r_p) - 1e-9
+
+
+def test_from_afar_the_lookout_only_changes_height() -> None:
+    # occlusion_10s_lock: lost 3.4 m out, 4.2 m up; the lookout at 1.6 m sent it in, blind.
+    rec = np.array([19.5, -0.9, -3.3])
+    ebs = np.array([16.3, 0.3, -7.6])
+    p = lookout_point(ebs, 0.0, rec, 1.95, 45.0)
+    assert np.allclose(p[0:2], ebs[0:2])
+    assert math.isclose(float(rec[2] - p[2]), math.hypot(3.2, 1.2))

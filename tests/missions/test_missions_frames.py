@@ -19,6 +19,7 @@ from aerobridge.flight.types import Attitude, Position, Stamped, VelocityNedMeas
 from aerobridge.geometry import GeoPoint, geodetic_from_ned
 from aerobridge.missions.ebs_state import OwnState
 from aerobridge.missions.ebs_tracker import ReceiverTracker
+from aerobridge.missions.ports import ReceiverStatus, SlideState
 
 ORIGIN = GeoPoint(47.0, 8.0, 500.0)
 
@@ -118,7 +119,7 @@ def _tracked_hover(
         own.update()
         dr = own.pose()
         assert dr is not None
-        tracker.filter.update_vision(
+        tracker.fuse_observation(
             ReceiverObservation(clock.t, dr.p_ned_m + np.array([0.5, 0.0, 0.5]), 0.0)
         )
     return clock, vehicle, own, tracker, vehicle.p_ned_m + np.array([0.5, 0.0, 0.5])
@@ -139,6 +140,38 @@ def test_the_receiver_leaves_vision_in_the_gps_frame_and_only_for_its_own_job() 
     assert tracker.receiver_gps_ned_m(42) is None
     tracker.start_vision(key=42)
     assert tracker.receiver_gps_ned_m(41) is None
+
+
+def test_lost_from_view_the_receiver_is_where_it_was_last_seen_converted_as_then() -> None:
+    """The marker out of view for 2 s before the lock gives up: the dead-reckoned frame walks
+    on at the velocity bias meanwhile (0.6 m), and the filter's velocity (the receiver's own
+    plus that bias) coasts the estimate with it. The back-off and the re-acquire plan from
+    where the receiver was last seen, converted with the frame shift of that moment: converted
+    with today's shift, or predicted on, it is 0.6 m off, toward the EBS here."""
+    clock, vehicle, own, tracker, truth = _tracked_hover([-0.3, 0.0, 0.0], key=5)
+    hovering = ReceiverStatus(ORIGIN, (0.0, 0.0, 0.0), 0.0, True, SlideState.CLOSED, False, 80.0)
+    for _ in range(40):  # 2 s: no pose accepted; the receiver says it hovers (it does)
+        vehicle.step(0.05)
+        own.update()
+        tracker.on_status(2, hovering, clock.t)
+        tracker.fuse_status(2)
+    est = tracker.estimate()
+    assert est is not None and est.vision_age_s > 1.9
+    # Its own (GPS-frame) velocity, fused into the dead-reckoned frame, stopped the estimate
+    # there while that frame walked on: converted now, it is 0.3 m off (the frame: 0.6 m).
+    assert abs(own.to_gps_frame(est.p_ned_m)[0] - truth[0]) > 0.2
+    kept = tracker.receiver_gps_ned_m(5)
+    assert kept is not None
+    assert np.allclose(kept, truth, atol=0.05), kept - truth
+    assert 0.55 <= tracker.blind_drift_m(clock.t) <= 0.65  # 0.3 m/s for 2 s
+    tracker.fly_blind_on_gps()
+    est = tracker.estimate()
+    assert est is not None
+    assert np.allclose(est.p_ned_m, truth, atol=0.05), est.p_ned_m - truth
+    assert np.allclose(est.v_ned_m_s, 0.0)
+    tracker.stop_vision()
+    after = tracker.receiver_gps_ned_m(5)
+    assert after is not None and np.allclose(after, truth, atol=0.05)
 
 
 def test_blind_the_ebs_flies_on_gps_with_the_receiver_converted_and_resumes_after() -> None:
