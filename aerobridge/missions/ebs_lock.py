@@ -203,7 +203,7 @@ class Reacquire(EbsPhase):
             and seen >= ctx.m.filter.confirm_poses
         ):
             ctx.log.info("lock.reacquired", after_s=round(now_s - self.t_lost, 2))
-            ctx.tracker.resume_dead_reckoning()
+            ctx.tracker.fly_on_vision()
             return SUCCESS
         s = ctx.m.safety
         drift = ctx.tracker.blind_drift_m(now_s)

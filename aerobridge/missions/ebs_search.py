@@ -107,6 +107,7 @@ class Acquire(EbsPhase):
                 range_m=round(float(np.linalg.norm(est.p_ned_m - own.p_ned_m)), 2),
                 t_s=round(now_s - self.t_start, 2),
             )
+            ctx.tracker.fly_on_vision()
             return SUCCESS
         keepout = self._keepout(own.p_ned_m)
         if fresh or self.planning is not None:

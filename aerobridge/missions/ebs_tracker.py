@@ -138,14 +138,19 @@ class ReceiverTracker:
         return accepted
 
     def start_vision(self, key: object = None) -> None:
-        """From now on fuse board poses (and fly on the dead-reckoned own position); ``key``
-        names the receiver (the job's handoff id)."""
+        """From now on fuse board poses; ``key`` names the receiver (the job's handoff id). The
+        own pose stays on GPS until the board is confirmed (``fly_on_vision``): the search plans
+        against the receiver's GPS position and uncertainty, and a dead-reckoned frame walks
+        away from it at our EKF's velocity bias (0.3-0.45 m/s: metres in a search; in
+        ``camera_gone`` a 34 s blind search, flown dead-reckoned, passed 0.39 m from the
+        receiver's axis, 4.6 m above it)."""
         self.seen = None
         self.vision_key = key
         self.filter.reset()
         self.relative.clear()
         self.vision_accepted = 0
-        self.own.start_dead_reckoning()
+        if self.own.dead_reckoning:
+            self.own.stop_dead_reckoning()
         self.vision_active = True
         self.poses.set_localising(True)
 
@@ -160,7 +165,7 @@ class ReceiverTracker:
         just the same (a hovering receiver: zero, as uncertain as the filter's first guess; its
         own reports correct it). It is put where it was last seen, converted as it was then:
         converted now, it would be off by the bias times the time since (0.8 m in the 2 s a
-        lost marker takes to end the lock). ``resume_dead_reckoning`` when seen again."""
+        lost marker takes to end the lock). ``fly_on_vision`` when seen again."""
         if not self.own.dead_reckoning:
             return
         if self.seen is not None:
@@ -169,9 +174,11 @@ class ReceiverTracker:
             self.filter.shift_frame(self.own.frame_shift_ned_m, np.zeros(3), BLIND_VELOCITY_STD_M_S)
         self.own.stop_dead_reckoning()
 
-    def resume_dead_reckoning(self) -> None:
-        """Back on the dead-reckoned frame, anchored where GPS is now: the two coincide at this
-        instant, so the estimate needs no shift."""
+    def fly_on_vision(self) -> None:
+        """The board is confirmed (acquired, or re-acquired): from now on the own position is
+        dead-reckoned, anchored where GPS is now (vision and control share that frame, so its
+        slow walk cancels in the relative error); the two coincide at this instant, so the
+        estimate needs no shift."""
         if not self.own.dead_reckoning:
             self.own.start_dead_reckoning()
 

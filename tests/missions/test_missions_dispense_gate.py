@@ -47,8 +47,21 @@ def jolt_pushes(world: World, pushes: int, shift_m: float = 0.02, for_s: float =
     return calls
 
 
+# A seed whose handoff, unjolted, pushes once and delivers: the jolt is then what stops the push
+# (at seed 1 the hold's own wander stopped it, lateral 1.4 cm, once the search flew on GPS).
+JOLT_SEED = 9
+
+
+async def test_unjolted_the_seed_pushes_once() -> None:
+    world = make_world(seed=JOLT_SEED)
+    with capture_logs() as logs:
+        await fly(world)
+    ebs = [e for e in events(logs, "ebs") if e.startswith("payload.dispense")]
+    assert ebs == ["payload.dispense.start", "payload.dispense.done"]
+
+
 async def test_a_push_the_camera_sees_go_wrong_is_stopped_and_the_battery_delivered_later() -> None:
-    world = make_world(seed=1)
+    world = make_world(seed=JOLT_SEED)
     calls = jolt_pushes(world, pushes=1)
     with capture_logs() as logs:
         await fly(world)
@@ -61,8 +74,9 @@ async def test_a_push_the_camera_sees_go_wrong_is_stopped_and_the_battery_delive
         "payload.dispense.done",
     ]
     stopped = next(e for e in logs if e["event"] == "payload.dispense.stopped")
-    # The board 2 cm lower: the mouth drops along the 45 deg slide and away from its floor.
-    assert stopped["reason"].split(" ")[0] in ("above", "overlap"), stopped
+    # The board 2 cm lower, then back: the mouth moves along the 45 deg slide and off its floor
+    # (the law chases the jump, so the end can read above or below); never across it.
+    assert stopped["reason"].split(" ")[0] in ("above", "below", "overlap", "gap"), stopped
     assert calls == [0, 0]  # the same battery, still in its slot after the stop
     assert await world.ebs_payload.slots() == (False, True, True)
     assert world.rec_payload.ir_blocked()

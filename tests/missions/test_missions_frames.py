@@ -114,6 +114,7 @@ def _tracked_hover(
     own.update()
     tracker = ReceiverTracker(AppConfig(), IdlePoses(), own, clock, log)  # type: ignore[arg-type]
     tracker.start_vision(key=key)
+    tracker.fly_on_vision()
     for _ in range(100):
         vehicle.step(0.05)
         own.update()
@@ -123,6 +124,38 @@ def _tracked_hover(
             ReceiverObservation(clock.t, dr.p_ned_m + np.array([0.5, 0.0, 0.5]), 0.0)
         )
     return clock, vehicle, own, tracker, vehicle.p_ned_m + np.array([0.5, 0.0, 0.5])
+
+
+def test_the_search_flies_on_gps_and_the_lock_on_the_dead_reckoned_frame() -> None:
+    """Until the board is confirmed the EBS plans against the receiver's GPS position and
+    uncertainty: its own pose must be in that frame, not in one walking away at the EKF's
+    velocity bias (camera_gone: a blind 34 s search, dead-reckoned, passed 0.39 m from the
+    receiver's axis)."""
+    clock = ManualClock()
+    vehicle = BiasedVehicle(
+        clock, np.array([0.0, 0.0, -5.0]), np.zeros(3), np.array([0.4, 0.0, 0.0])
+    )
+    log = logging.getLogger("test")
+    own = OwnState(AppConfig(), vehicle, clock, log)  # type: ignore[arg-type]
+    own.origin = ORIGIN
+    own.update()
+    tracker = ReceiverTracker(AppConfig(), IdlePoses(), own, clock, log)  # type: ignore[arg-type]
+    tracker.start_vision(key=3)
+    for _ in range(600):  # a 30 s search
+        vehicle.step(0.05)
+        own.update()
+    pose = own.pose()
+    assert not own.dead_reckoning
+    assert pose is not None and np.allclose(pose.p_ned_m, vehicle.p_ned_m, atol=1e-6)
+    tracker.fly_on_vision()  # the board confirmed
+    for _ in range(20):
+        vehicle.step(0.05)
+        own.update()
+    pose = own.pose()
+    assert own.dead_reckoning
+    # From the GPS position at the switch, on the biased velocity: 0.4 m/s for 1 s.
+    walked = vehicle.p_ned_m + np.array([0.4, 0.0, 0.0])
+    assert pose is not None and np.allclose(pose.p_ned_m, walked, atol=0.03)
 
 
 def test_the_receiver_leaves_vision_in_the_gps_frame_and_only_for_its_own_job() -> None:
@@ -199,7 +232,7 @@ def test_blind_the_ebs_flies_on_gps_with_the_receiver_converted_and_resumes_afte
     assert est.velocity_std_m_s >= 0.2  # not trusted for the feed-forward while blind
     tracker.fly_blind_on_gps()  # a second call changes nothing
     assert tracker.estimate() is not None
-    tracker.resume_dead_reckoning()
+    tracker.fly_on_vision()
     assert own.dead_reckoning
     own.update()
     again = own.pose()

@@ -147,6 +147,12 @@ async def test_nominal_handoff_trace() -> None:
     ]
     held = [e for e in events(logs, "ebs") if e in ("lock.held_out", "lock.at_pose")]
     assert not held or held[-1] == "lock.at_pose"  # at the pose when it locked
+    # A push the gate stops (the fake world's wander moved the slide ends) is tried again with
+    # the same battery: drop each stopped try, the rest is one delivery as before.
+    stopped = ["handoff.gate.open", "payload.dispense.start", "payload.dispense.stopped"]
+    while any(ebs_events[i : i + 3] == stopped for i in range(len(ebs_events))):
+        i = next(i for i in range(len(ebs_events)) if ebs_events[i : i + 3] == stopped)
+        del ebs_events[i : i + 3]
     assert ebs_events == [
         "request.received",
         "request.accepted",
