@@ -131,15 +131,22 @@ def _fly_to_hover(v: SimVehicle, alt_m: float) -> None:
     v.autopilot.set_mode(v.sim_time_s(), Px4Mode.HOLD)
 
 
+def _telemetry_velocity(v: SimVehicle) -> np.ndarray:
+    """The velocity the app's telemetry carries: the estimate, its vertical part reported late
+    (``vehicle_estimator.reported_velocity_error``; the autopilot flies on the undelayed one)."""
+    t = v.truth
+    return np.asarray(t.v_ned_m_s + v._est.reported_velocity_error(t.v_ned_m_s), dtype=np.float64)
+
+
 def _own_pose(v: SimVehicle, dr_p: np.ndarray) -> OwnPose:
-    """What the EBS app flies on: the autopilot's estimate (dead-reckoned position)."""
-    est = v._estimate()  # the EKF-like estimate the telemetry streams
+    """What the EBS app flies on: the telemetry (dead-reckoned position, reported velocity)."""
+    est = v._estimate()
     err = v.estimator_error
     t = v.truth
     return OwnPose(
         v.sim_time_s(),
         dr_p.copy(),
-        np.asarray(est.v_ned_m_s, dtype=np.float64),
+        _telemetry_velocity(v),
         t.roll_deg + err.roll_deg,
         t.pitch_deg + err.pitch_deg,
         est.yaw_deg,
@@ -235,6 +242,7 @@ def run_once(
     monitor = SafetyMonitor(replace(safety_limits(cfg), floor_down_m=None))
     sc = cfg.mission.safety
     hold_cap = gs.hold_cap_m_s or (sc.hold_speed_m_s, sc.hold_vertical_speed_m_s)
+    column_m = sc.keepout_radius_m + sc.keepout_margin_m  # the app's column round the estimate
     # The slides: in the world as mounted round the receiver's body origin (the sim's board
     # offset, as aerobridge.sim.world_battery), in the app round the board centre (ebs_dispense).
     a = cfg.airframe
@@ -283,8 +291,8 @@ def run_once(
         for v in (ebs, rx):
             v.step(PHYSICS_DT_S, wind_ned_m_s=wind + gust)
         t += PHYSICS_DT_S
-        est_v = np.asarray(ebs._estimate().v_ned_m_s, dtype=np.float64)
-        dr_p = dr_p + est_v * PHYSICS_DT_S
+        # Dead-reckoned on the telemetry's velocity, as the app (its vertical part late).
+        dr_p = dr_p + _telemetry_velocity(ebs) * PHYSICS_DT_S
         own = _own_pose(ebs, dr_p)
         if cond.exact_own:
             et = ebs.truth
@@ -369,7 +377,7 @@ def run_once(
             est.p_ned_m,
             est.vision_age_s,
             True,
-            None,
+            column_m,
             hold_cap[0],
             drift,
             0.0,

@@ -241,11 +241,12 @@ def lookout_point(
 ) -> Vec3:
     """Where to look for a receiver lost from view: on the line from it to the EBS, on the
     camera's slope above it, at ``radius_m`` or where the EBS already is if that is further --
-    never nearer the receiver than the EBS is (the EBS flies there blind). Straight above or
-    below it: out the way the EBS faces from."""
+    never nearer the receiver than the EBS is (the EBS flies there blind). Exactly above or
+    below it: out the way the EBS faces from (any other offset, however small, gives the way out:
+    a fallback at 5 cm sent the leg nearer the axis first, found by the property test)."""
     away = np.asarray(p_ebs_ned_m[0:2], dtype=np.float64) - p_receiver_ned_m[0:2]
     r_now = math.hypot(float(away[0]), float(away[1]))
-    if r_now < 0.05:
+    if r_now < 1e-9:
         yaw = math.radians(ebs_yaw_deg)
         away, r_now = np.array([-math.cos(yaw), -math.sin(yaw)]), 0.0
     else:

@@ -213,13 +213,17 @@ class SetpointPath:
         """The column the envelope keeps out of: (centre, radius or None, speed cap or None)."""
         if keepout is not None:
             return keepout.centre_ned_m, keepout.radius_m, keepout.near_speed_m_s
+        s = self.m.safety
         est = self.tracker.estimate()
         if est is not None and self.tracker.vision_active:
-            return est.p_ned_m, None, None
+            # With the margin: the envelope's answer reaches the vehicle through PX4's 0.4 s
+            # velocity lag, and a hold wandering 5-20 cm (the honest world) carried the EBS
+            # 1-10 mm inside the bare 0.40 m column after the envelope had turned it back at
+            # the edge (fault suite: grazes in 6 of the first 20 scenarios).
+            return est.p_ned_m, s.keepout_radius_m + s.keepout_margin_m, None
         job = self.desk.job
         if job is None:
             return None, None, None
-        s = self.m.safety
         # Vision stopped for this job (an abort's back-off): we fly on GPS, so does the column,
         # round where the receiver was last seen and grown by how far it may have gone since.
         seen = self.tracker.receiver_gps_ned_m(job.handoff_id)
