@@ -6,6 +6,9 @@ inner result and drops a cancellation that lands while the inner awaitable compl
 often enough that an EBS whose mission had ended sat until the simulator killed it (9 of 38
 runs of the suite of 2026-12-21 exited -9, 20-30 s after their mission ended). Measured on 3.11.7 with a reader looping on
 ``wait_for`` over a busy stream (``tests/test_tasks.py``'s loop): one cancel lost in 90 of 200.
+Each try loses its cancel with about that chance, so on such a reader ten tries still leave it
+running about once in 3000 calls (0.45^10; 2026-12-24). More tries would cost a truly blocked
+task's caller (an abort that must go on sending setpoints) more time: not changed yet.
 """
 
 from __future__ import annotations

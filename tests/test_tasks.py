@@ -31,6 +31,10 @@ async def _producer(q: asyncio.Queue[bytes], rng: random.Random) -> None:
 
 async def test_a_reader_on_a_busy_stream_always_ends(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(tasks, "CANCEL_WAIT_S", 0.05)  # the retries' pace, not their number
+    # Each try loses its cancel with about the same chance here (0.45: 1 of 300 trials needed
+    # 9 tries), so 10 tries failed this test about once in 120 runs (a fresh-clone CI run met
+    # it); 30 test the mechanism, not that tail (the app keeps 10: aerobridge/tasks.py).
+    monkeypatch.setattr(tasks, "CANCEL_TRIES", 30)
     rng = random.Random(7)
     for _ in range(25):
         q: asyncio.Queue[bytes] = asyncio.Queue()
