@@ -75,7 +75,7 @@ from aerobridge.missions.ebs_setpoints import (
     safety_limits,
 )
 from aerobridge.missions.ebs_tracker import _filter, camera_mount
-from aerobridge.sim.px4_autopilot import OffboardSetpoint
+from aerobridge.sim.px4_autopilot import FRAME_LOCAL_NED, OffboardSetpoint
 from aerobridge.sim.px4_modes import Px4Mode
 from aerobridge.sim.vehicle import DEFAULT_HOME, SimVehicle, SimVehicleParams
 from aerobridge.slides import Pose, SlideGeometry, nominal_geometry
@@ -83,6 +83,7 @@ from aerobridge.slides import Pose, SlideGeometry, nominal_geometry
 PHYSICS_DT_S = 0.005
 FRAME_BODY_NED = 8
 VELOCITY_AND_YAW_RATE = 0x5C7  # ignore position, acceleration, yaw (MAVSDK's body velocity)
+ACCELERATION_AND_YAW = 0x83F  # ignore position, velocity, yaw rate (AccelerationNed)
 BOARD_UP_M = 0.06  # the board's centre above the receiver's reference point
 VISION_LATENCY_S = 0.05  # exposure to the filter
 
@@ -95,6 +96,11 @@ class GainSet:
     # The safety envelope's cap on the motion relative to the receiver while holding
     # (horizontal, vertical m/s); None: the config's (``safety.hold_speed_m_s``).
     hold_cap_m_s: tuple[float, float] | None = None
+    # Acceleration setpoints instead of the velocity law (kp 1/s^2, kd 1/s, ki 1/s^3): on the
+    # filter's relative state, a = kp e + kd (v_ff - v_ebs) + ki int(e), sent as PX4's
+    # acceleration-only offboard (scripts/bench_actuation.py). Not through the safety envelope
+    # (it shapes velocities): a measurement of the actuation path, not a flyable law yet.
+    accel_pid: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -272,6 +278,7 @@ def run_once(
     offboard = False
     errs: list[float] = []
     errs_hv: list[tuple[float, float]] = []  # horizontal distance, vertical (down) error
+    acc_integral = np.zeros(3)
     jerrs: list[tuple[float, float, float]] = []
     gate_true: list[bool] = []
     jtilts: list[float] = []
@@ -363,41 +370,66 @@ def run_once(
         target = target + jtrim.update(cam_junction_ned, ctrl_dt, gains)
         cam_junction_ned = None
         trim = integ.update(target - own.p_ned_m, ctrl_dt, gains)
-        # The law through the safety envelope, as the app's SetpointPath sends it (the keep-out,
-        # the speed caps near the receiver, the drift the setpoints do not explain).
-        drift = None
-        if est.velocity_std_m_s < FEEDFORWARD_MAX_STD_M_S:
-            drift = own.v_ned_m_s - est.v_ned_m_s - (prev.v_ned_m_s if prev else np.zeros(3))
-        cmd = control_step(
-            StepInputs(target, yaw_t, own.p_ned_m, own.yaw_deg, v_ff, own.v_ned_m_s, trim + v_lead),
-            gains,
-            prev,
-            ctrl_dt,
-            monitor,
-            est.p_ned_m,
-            est.vision_age_s,
-            True,
-            column_m,
-            hold_cap[0],
-            drift,
-            0.0,
-            hold_cap[1],
-        ).command
-        prev = cmd
-        body = velocity_body_from_ned(
-            cmd.north_m_s, cmd.east_m_s, cmd.down_m_s, cmd.yaw_rate_deg_s, own.yaw_deg
-        )
-        ebs.autopilot.on_setpoint(
-            OffboardSetpoint(
-                FRAME_BODY_NED,
-                VELOCITY_AND_YAW_RATE,
-                np.zeros(3),
-                np.array([body.forward_m_s, body.right_m_s, body.down_m_s]),
-                0.0,
-                body.yawspeed_deg_s,
-                ebs.sim_time_s(),
+        if gs.accel_pid is not None:
+            kp_a, kd_a, ki_a = gs.accel_pid
+            e_a = target - own.p_ned_m
+            if float(np.linalg.norm(e_a)) < gains.integral_radius_m:
+                acc_integral = acc_integral + e_a * ctrl_dt
+            a_cmd = kp_a * e_a + kd_a * (v_ff - own.v_ned_m_s) + ki_a * acc_integral
+            a_h = math.hypot(float(a_cmd[0]), float(a_cmd[1]))
+            if a_h > gains.max_accel_m_s2:
+                a_cmd[:2] *= gains.max_accel_m_s2 / a_h
+            a_cmd[2] = float(np.clip(a_cmd[2], -gains.max_accel_m_s2, gains.max_accel_m_s2))
+            ebs.autopilot.on_setpoint(
+                OffboardSetpoint(
+                    FRAME_LOCAL_NED,
+                    ACCELERATION_AND_YAW,
+                    np.zeros(3),
+                    np.zeros(3),
+                    yaw_t,
+                    0.0,
+                    ebs.sim_time_s(),
+                    a_ned_m_s2=a_cmd,
+                )
             )
-        )
+        else:
+            # The law through the safety envelope, as the app's SetpointPath sends it (the keep-out,
+            # the speed caps near the receiver, the drift the setpoints do not explain).
+            drift = None
+            if est.velocity_std_m_s < FEEDFORWARD_MAX_STD_M_S:
+                drift = own.v_ned_m_s - est.v_ned_m_s - (prev.v_ned_m_s if prev else np.zeros(3))
+            cmd = control_step(
+                StepInputs(
+                    target, yaw_t, own.p_ned_m, own.yaw_deg, v_ff, own.v_ned_m_s, trim + v_lead
+                ),
+                gains,
+                prev,
+                ctrl_dt,
+                monitor,
+                est.p_ned_m,
+                est.vision_age_s,
+                True,
+                column_m,
+                hold_cap[0],
+                drift,
+                0.0,
+                hold_cap[1],
+            ).command
+            prev = cmd
+            body = velocity_body_from_ned(
+                cmd.north_m_s, cmd.east_m_s, cmd.down_m_s, cmd.yaw_rate_deg_s, own.yaw_deg
+            )
+            ebs.autopilot.on_setpoint(
+                OffboardSetpoint(
+                    FRAME_BODY_NED,
+                    VELOCITY_AND_YAW_RATE,
+                    np.zeros(3),
+                    np.array([body.forward_m_s, body.right_m_s, body.down_m_s]),
+                    0.0,
+                    body.yawspeed_deg_s,
+                    ebs.sim_time_s(),
+                )
+            )
         if not offboard:
             offboard = ebs.autopilot.set_mode(ebs.sim_time_s(), Px4Mode.OFFBOARD) == 0
             if not offboard:
@@ -450,6 +482,8 @@ def candidate_sets(cfg: AppConfig) -> list[GainSet]:
             0.03,
         ),
         GainSet("config defaults", now, fused),
+        GainSet("accel w2.5", now, fused, accel_pid=(6.25, 4.5, 3.0)),
+        GainSet("accel w3", now, fused, accel_pid=(9.0, 5.4, 6.0)),
         GainSet("jtrim 0.3 s", replace(now, junction_trim_tau_s=0.3), fused),
         GainSet("accel lim 1.5", replace(now, max_accel_m_s2=1.5), fused),
         GainSet("ff lp 0.3 s", replace(now, feedforward_tau_s=0.3), fused),

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Protocol
 
 from aerobridge.flight.types import (
+    AccelerationNed,
     Attitude,
     AutopilotMessage,
     Battery,
@@ -45,6 +46,12 @@ class Vehicle(Protocol):
     async def start_offboard(self, initial: VelocityBody | VelocityNed | None = None) -> None: ...
     async def set_velocity_body(self, setpoint: VelocityBody) -> None: ...
     async def set_velocity_ned(self, setpoint: VelocityNed) -> None: ...
+    async def set_acceleration_ned(self, setpoint: AccelerationNed) -> None:
+        """An acceleration and an absolute yaw (``AccelerationNed``); a stall is caught by the
+        same watchdog, which then sends zero *velocity* (an acceleration repeated by MAVSDK
+        would keep accelerating)."""
+        ...
+
     async def stop_offboard(self) -> None:
         """Leave offboard into HOLD."""
         ...

@@ -29,6 +29,7 @@ from aerobridge.flight.errors import (
     OffboardDeactivated,
 )
 from aerobridge.flight.types import (
+    AccelerationNed,
     Attitude,
     AutopilotMessage,
     Battery,
@@ -101,7 +102,7 @@ class TrueState:
 class _Commands:
     target_p: Vec3 | None = None
     target_yaw_deg: float | None = None
-    setpoint: VelocityBody | VelocityNed | None = None
+    setpoint: VelocityBody | VelocityNed | AccelerationNed | None = None
     offboard_started: bool = False
     rtl_stage: str = ""
     t_link_lost_s: float | None = None
@@ -211,6 +212,11 @@ class FakeVehicle:
         s, c, p = self.truth, self._cmd, self.params
         if s.mode is FlightMode.OFFBOARD and c.setpoint is not None:
             sp = c.setpoint
+            if isinstance(sp, AccelerationNed):
+                # Through the first-order velocity response below, this command changes the
+                # velocity by exactly the acceleration asked for (within max_accel_m_s2).
+                a = np.array([sp.north_m_s2, sp.east_m_s2, sp.down_m_s2])
+                return s.v_ned_m_s + a * p.velocity_tau_s, None, sp.yaw_deg
             if isinstance(sp, VelocityBody):
                 cy, sy = math.cos(math.radians(s.yaw_deg)), math.sin(math.radians(s.yaw_deg))
                 v = np.array(
@@ -366,7 +372,7 @@ class FakeVehicle:
         self.truth.mode = FlightMode.OFFBOARD
         self._cmd.offboard_started = True
 
-    def _set(self, setpoint: VelocityBody | VelocityNed) -> None:
+    def _set(self, setpoint: VelocityBody | VelocityNed | AccelerationNed) -> None:
         self._require_link("set_velocity")
         if self._cmd.offboard_started and self.truth.mode is not FlightMode.OFFBOARD:
             raise OffboardDeactivated(f"vehicle switched to {self.truth.mode.value}")
@@ -376,6 +382,9 @@ class FakeVehicle:
         self._set(setpoint)
 
     async def set_velocity_ned(self, setpoint: VelocityNed) -> None:
+        self._set(setpoint)
+
+    async def set_acceleration_ned(self, setpoint: AccelerationNed) -> None:
         self._set(setpoint)
 
     async def stop_offboard(self) -> None:

@@ -28,7 +28,13 @@ from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkError
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.events import EventsAsync
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
-from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityBodyYawspeed, VelocityNedYaw
+from mavsdk.asyncio.plugins.offboard import AccelerationNed as MavsdkAccelerationNed
+from mavsdk.asyncio.plugins.offboard import (
+    OffboardAsync,
+    PositionNedYaw,
+    VelocityBodyYawspeed,
+    VelocityNedYaw,
+)
 from mavsdk.asyncio.plugins.server_utility import ServerUtilityAsync, StatusTextType
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
@@ -52,6 +58,7 @@ from aerobridge.flight.errors import (
 from aerobridge.flight.tasks import TaskOwner
 from aerobridge.flight.telemetry import Latest, TelemetryStore
 from aerobridge.flight.types import (
+    AccelerationNed,
     Attitude,
     AutopilotMessage,
     Battery,
@@ -139,6 +146,7 @@ class MavsdkVehicle:
         self._offboard_error: OffboardDeactivated | None = None
         self._offboard_seen_mode = False
         self._offboard_ended = asyncio.Event()
+        # What the watchdog's zero is sent as: body or NED velocity (after an acceleration, NED).
         self._setpoint_kind: type[VelocityBody] | type[VelocityNed] = VelocityBody
         self._last_ned_yaw_deg = 0.0
         self._setpoint_count = 0
@@ -734,6 +742,13 @@ class MavsdkVehicle:
         """Local NED velocity and an absolute yaw."""
         await self._set_velocity(setpoint)
 
+    async def set_acceleration_ned(self, setpoint: AccelerationNed) -> None:
+        """Local NED acceleration and an absolute yaw (``AccelerationNed``). Sent as MAVSDK's
+        position-velocity-acceleration setpoint with NaN position and velocity: its own
+        acceleration-only call ignores the yaw, and PX4 then lets the heading wander (seen on
+        SIH: 7 deg/s)."""
+        await self._set_velocity(setpoint)
+
     async def _set_velocity(self, setpoint: Setpoint) -> None:
         self._require_link("setpoint")
         if self._offboard_state is _Offboard.ENDED and self._offboard_error is not None:
@@ -752,6 +767,17 @@ class MavsdkVehicle:
             )
             self._setpoint_kind = VelocityBody
             await self._offboard_call("setpoint.body", lambda p: p.set_velocity_body(raw))
+        elif isinstance(setpoint, AccelerationNed):
+            nan = math.nan
+            pos = PositionNedYaw(nan, nan, nan, setpoint.yaw_deg)
+            vel = VelocityNedYaw(nan, nan, nan, setpoint.yaw_deg)
+            acc = MavsdkAccelerationNed(setpoint.north_m_s2, setpoint.east_m_s2, setpoint.down_m_s2)
+            self._setpoint_kind = VelocityNed
+            self._last_ned_yaw_deg = setpoint.yaw_deg
+            await self._offboard_call(
+                "setpoint.accel",
+                lambda p: p.set_position_velocity_acceleration_ned(pos, vel, acc),
+            )
         else:
             raw = VelocityNedYaw(
                 setpoint.north_m_s, setpoint.east_m_s, setpoint.down_m_s, setpoint.yaw_deg

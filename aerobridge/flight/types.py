@@ -82,7 +82,22 @@ class VelocityNed:
     yaw_deg: float = 0.0
 
 
-Setpoint = VelocityBody | VelocityNed
+@dataclass(frozen=True)
+class AccelerationNed:
+    """Offboard setpoint: an acceleration in local NED (gravity excluded: zero hovers) and an
+    absolute yaw. PX4 flies it without its velocity loop: position and velocity go as NaN, which
+    PX4's position controller leaves out (``PositionControl``: "setpoints which are NAN have no
+    influence"), so the acceleration is the thrust's setpoint. The velocity estimate, whose error
+    that loop would fly (0.3 m/s on SIH), then moves nothing; drag is not compensated
+    (docs/flight.md "Acceleration setpoints")."""
+
+    north_m_s2: float = 0.0
+    east_m_s2: float = 0.0
+    down_m_s2: float = 0.0
+    yaw_deg: float = 0.0
+
+
+Setpoint = VelocityBody | VelocityNed | AccelerationNed
 
 
 @dataclass(frozen=True)

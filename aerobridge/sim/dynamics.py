@@ -95,7 +95,14 @@ class DynamicsState:
 class DynamicsInput:
     """What the autopilot commands: a velocity in NED and a yaw rate. ``thrust_on`` is false when
     disarmed (motors stopped: the vehicle falls or rests on the ground). The velocity loop
-    closes on truth + ``v_est_error_ned_m_s`` (the estimator's error; None: none)."""
+    closes on truth + ``v_est_error_ned_m_s`` (the estimator's error; None: none).
+
+    An axis whose velocity is NaN has no velocity loop, as in PX4's ``PositionControl`` (a NaN
+    setpoint has no influence and its integrator is zeroed); ``a_ff_ned_m_s2`` is added to the
+    acceleration setpoint on every axis (PX4's acceleration feed-forward, an offboard
+    acceleration setpoint). Velocity NaN plus an acceleration is PX4's acceleration-only
+    offboard: the estimator's velocity error then moves nothing, its attitude error still does
+    (the push, ``accel_disturbance_ned_m_s2`` in ``step``)."""
 
     v_cmd_ned_m_s: Vec3
     yaw_rate_cmd_deg_s: float = 0.0
@@ -103,15 +110,17 @@ class DynamicsInput:
     v_est_error_ned_m_s: Vec3 | None = None
     # Armed on the ground at idle (PX4's landed state): minimum thrust, no velocity loop.
     idle: bool = False
+    a_ff_ned_m_s2: Vec3 | None = None
 
 
 def limit_velocity_command(v_cmd_ned_m_s: Vec3, params: DynamicsParams) -> Vec3:
     """Clamp a velocity command to the airframe's horizontal, climb and descent speeds."""
     v = np.asarray(v_cmd_ned_m_s, dtype=np.float64).copy()
-    h = math.hypot(float(v[0]), float(v[1]))
+    h = math.hypot(*(float(x) for x in v[:2] if math.isfinite(x)))  # NaN: that axis is free
     if h > params.max_speed_horizontal_m_s:
         v[:2] *= params.max_speed_horizontal_m_s / h
-    v[2] = min(max(float(v[2]), -params.max_speed_up_m_s), params.max_speed_down_m_s)
+    if math.isfinite(v[2]):
+        v[2] = min(max(float(v[2]), -params.max_speed_up_m_s), params.max_speed_down_m_s)
     return v
 
 
@@ -202,12 +211,16 @@ def step(
         kp = np.array([params.vel_p_xy, params.vel_p_xy, params.vel_p_z])
         ki = np.array([params.vel_i_xy, params.vel_i_xy, params.vel_i_z])
         kd = np.array([params.vel_d_xy, params.vel_d_xy, params.vel_d_z])
-        e = v_sp - v_est
-        a_sp = kp * e + integral - kd * v_dot
+        looped = np.isfinite(v_sp)
+        e = np.where(looped, v_sp - v_est, 0.0)
+        a_sp = np.where(looped, kp * e + integral - kd * v_dot, 0.0)
+        if cmd.a_ff_ned_m_s2 is not None:
+            a_sp = a_sp + np.nan_to_num(np.asarray(cmd.a_ff_ned_m_s2, dtype=np.float64))
         thrust_cmd, saturated = thrust_from_acceleration(a_sp, params)
         if not saturated and not state.on_ground:
             lim = params.integrator_limit_m_s2
             integral = np.clip(integral + ki * e * dt_s, -lim, lim)
+        integral = np.where(looped, integral, 0.0)
         # The attitude loop turns the thrust vector toward the command.
         w = min(1.0, dt_s / params.attitude_tau_s)
         thrust = (thrust_now + (thrust_cmd - thrust_now) * w) * thrust_scale

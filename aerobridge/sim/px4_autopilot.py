@@ -34,6 +34,7 @@ FAILED = 4
 # SET_POSITION_TARGET_LOCAL_NED type_mask bits ("ignore" flags).
 _IGNORE_POS = 0b111
 _IGNORE_VEL = 0b111 << 3
+IGNORE_ACC = 0b111 << 6
 _IGNORE_YAW = 1 << 10
 _IGNORE_YAW_RATE = 1 << 11
 FRAME_LOCAL_NED = 1
@@ -98,6 +99,7 @@ class OffboardSetpoint:
     yaw_deg: float
     yaw_rate_deg_s: float
     t_s: float
+    a_ned_m_s2: Vec3 = field(default_factory=lambda: np.full(3, np.nan))
 
 
 class RtlPhase(enum.Enum):
@@ -445,6 +447,14 @@ class Autopilot:
         lim = self.control.max_auto_yaw_rate_deg_s
         return max(-lim, min(lim, rate))
 
+    def _offboard_accel(self) -> Vec3 | None:
+        """The setpoint's acceleration where it is given (ignore bits clear, finite), else None."""
+        sp = self.state.setpoint
+        if sp is None or sp.type_mask & IGNORE_ACC == IGNORE_ACC:
+            return None
+        a = np.asarray(sp.a_ned_m_s2, dtype=np.float64)
+        return a if np.isfinite(a).any() else None
+
     def _offboard(self, est: Estimate) -> tuple[Vec3, float]:
         sp = self.state.setpoint
         if sp is None:
@@ -456,10 +466,13 @@ class Autopilot:
             if sp.frame in (FRAME_BODY_NED, FRAME_BODY_OFFSET_NED):
                 n, e = rotate_yaw((float(v[0]), float(v[1])), est.yaw_deg)
                 v[0], v[1] = n, e
-        if not sp.type_mask & _IGNORE_POS:
+        accel = self._offboard_accel()
+        if accel is not None and sp.type_mask & _IGNORE_VEL == _IGNORE_VEL:
+            v = np.full(3, np.nan)  # acceleration only: no velocity loop on any axis
+        if not sp.type_mask & _IGNORE_POS and np.isfinite(sp.p_ned_m).all():
             # Position setpoints are relative to the local origin (home), as PX4's local frame.
             tgt = _Target(local_origin + sp.p_ned_m, est.yaw_deg, self._cruise_m_s())
-            v = v + self._velocity_to(est, tgt, 3.0, 1.5)
+            v = np.where(np.isnan(v), 0.0, v) + self._velocity_to(est, tgt, 3.0, 1.5)
         if not sp.type_mask & _IGNORE_YAW:
             rate = self._yaw_rate_to(est, sp.yaw_deg)
         elif not sp.type_mask & _IGNORE_YAW_RATE:
@@ -499,9 +512,11 @@ class Autopilot:
         leaves_ground = st.mode in (Px4Mode.TAKEOFF, Px4Mode.OFFBOARD) and v_sp[2] < -0.3
         if st.landed and not leaves_ground:
             # PX4 leaves the ground only by a takeoff (or an offboard climb); Hold, Land or RTL
-            # on the ground idle whatever the estimated altitude says.
+            # on the ground idle whatever the estimated altitude says. (An acceleration-only
+            # setpoint does not take off here: none of our callers asks that of it.)
             return DynamicsInput(np.zeros(3), 0.0, thrust_on=True, idle=True)
-        return DynamicsInput(v_sp, rate, thrust_on=True)
+        a_ff = self._offboard_accel() if st.mode == Px4Mode.OFFBOARD else None
+        return DynamicsInput(v_sp, rate, thrust_on=True, a_ff_ned_m_s2=a_ff)
 
     def _mode_setpoint(self, t_s: float, est: Estimate, dt_s: float) -> tuple[Vec3, float]:
         st = self.state

@@ -24,6 +24,7 @@ from aerobridge.sim.dynamics import Vec3
 from aerobridge.sim.px4_autopilot import (
     ACCEPTED,
     DENIED,
+    IGNORE_ACC,
     TEMPORARILY_REJECTED,
     UNSUPPORTED,
     ArmingInputs,
@@ -369,10 +370,18 @@ class Px4Server:
             yaw_deg=math.degrees(msg.yaw),
             yaw_rate_deg_s=math.degrees(msg.yaw_rate),
             t_s=self.hooks.sim_time_s(),
+            a_ned_m_s2=np.array([msg.afx, msg.afy, msg.afz], dtype=np.float64),
         )
-        if not all(math.isfinite(x) for x in (*sp.v_ned_m_s, sp.yaw_rate_deg_s)):
+        # PX4 leaves NaN setpoints out of its controller; a NaN velocity beside a finite
+        # acceleration is the acceleration-only setpoint (``AccelerationNed``). Without one, a
+        # NaN velocity stays what it was here before: zero.
+        accel_given = (sp.type_mask & IGNORE_ACC) != IGNORE_ACC and bool(
+            np.isfinite(sp.a_ned_m_s2).any()
+        )
+        if not accel_given:
             sp.v_ned_m_s = np.nan_to_num(sp.v_ned_m_s)
-            sp.yaw_rate_deg_s = 0.0 if not math.isfinite(sp.yaw_rate_deg_s) else sp.yaw_rate_deg_s
+        if not math.isfinite(sp.yaw_rate_deg_s):
+            sp.yaw_rate_deg_s = 0.0
         self.autopilot.on_setpoint(sp)
 
     # -- parameters --------------------------------------------------------------------------

@@ -7,13 +7,19 @@ off by 0.3-0.5 m/s for seconds at a time while the estimate itself stays smooth 
 wanders, the EKF does not see it); roll and pitch are off by 1-1.5 degrees, the heading by
 several degrees (nearly constant over a flight); vertical speed is over-read by about a quarter.
 
-The model explains the velocity error by the attitude error, as it arises on a multirotor: the
-autopilot levels the vehicle to its *estimated* attitude, so the thrust is tilted by the
-attitude error and pushes the true vehicle by g*tan(error) -- an acceleration the EKF's velocity
-does not see. The missed velocity ``u`` obeys u' = push - drag*u (the airframe's drag), and the
-estimate is truth - u: the estimate follows the autopilot's own loop smoothly, the truth wanders,
-as in SIH. A vertical thrust error does the same vertically; a scale error over-reads vertical
-speed. Position error is the GNSS model's (``vehicle_sensors.GpsError``).
+The missed velocity ``u`` (truth minus estimate) obeys u' = push - drag*u (the airframe's drag),
+and the estimate is truth - u: the estimate follows the autopilot's own loop smoothly, the truth
+wanders, as in SIH. Its push has two parts. A small one is physical: the autopilot levels the
+vehicle to its *estimated* attitude, so the true thrust leans by ``thrust_tilt`` and pushes the
+vehicle by g*tan(tilt), which the EKF does not see; it acts on the truth (``push_ned_m_s2``) in
+every mode. The larger one is the estimator's own drift (``estimate_drift``): it moves the
+estimate, not the vehicle, so it moves the truth only through a velocity loop that flies the
+estimate. PX4 says which is which: holding a point on 50 ms-late true feedback with
+acceleration setpoints (no velocity loop) it stayed within 1.7-2.2 cm mean, against 4.4-5.5 cm
+with velocity setpoints (``scripts/bench_actuation.py``, 3 rounds, 2026-12-25); when all of the
+push was the reported 1.4 deg tilt, the simulated vehicle gave 3.1-3.6 and 2.6-3.2 cm, the wrong
+way round. A vertical thrust error pushes vertically; a scale error over-reads vertical speed.
+Position error is the GNSS model's (``vehicle_sensors.GpsError``).
 
 Each random process is first-order Gauss-Markov (seeded), started inside its stationary
 distribution; the heading also has a per-flight offset. ``ideal`` parameters give zero errors.
@@ -31,8 +37,12 @@ from aerobridge.sim.dynamics import GRAVITY_M_S2, Vec3
 
 @dataclass(frozen=True)
 class EstimatorErrorParams:
-    tilt_sigma_deg: float = 1.4  # roll and pitch estimate error
+    tilt_sigma_deg: float = 1.4  # roll and pitch estimate error (what telemetry reports)
     tilt_correlation_s: float = 3.0
+    # The part of it that tilts the true thrust, and the estimator's own drift: together the
+    # 1.4 deg push of before (0.24 m/s^2), so a velocity loop wanders as much as it did.
+    thrust_tilt_sigma_deg: float = 0.5
+    estimate_drift_sigma_m_s2: float = 0.28  # per horizontal axis
     vertical_push_sigma_m_s2: float = 0.2  # thrust error the EKF's vertical speed misses
     vertical_push_correlation_s: float = 1.5
     # EKF2 on SIH over-reads vertical speed by about a quarter (its climbs, descents and
@@ -52,6 +62,8 @@ class EstimatorErrorParams:
     def ideal() -> EstimatorErrorParams:
         return EstimatorErrorParams(
             tilt_sigma_deg=0.0,
+            thrust_tilt_sigma_deg=0.0,
+            estimate_drift_sigma_m_s2=0.0,
             vertical_push_sigma_m_s2=0.0,
             vertical_speed_scale_error=0.0,
             vertical_speed_lag_s=0.0,
@@ -79,6 +91,14 @@ class EstimatorError:
         self._drag = drag_per_s
         p = params
         self.tilt_deg: np.ndarray = rng.standard_normal(2) * p.tilt_sigma_deg  # roll, pitch
+        # Spawned: the processes above draw what they drew before this split.
+        self._rng_push = rng.spawn(1)[0]
+        self.thrust_tilt_deg: np.ndarray = (
+            self._rng_push.standard_normal(2) * p.thrust_tilt_sigma_deg
+        )
+        self._drift_push: np.ndarray = (
+            self._rng_push.standard_normal(2) * p.estimate_drift_sigma_m_s2
+        )  # forward, right
         self._push_z = float(rng.standard_normal()) * p.vertical_push_sigma_m_s2
         self.heading_offset_deg = float(rng.standard_normal()) * p.heading_offset_sigma_deg
         self._heading_walk_deg = float(rng.standard_normal()) * p.heading_sigma_deg
@@ -140,6 +160,20 @@ class EstimatorError:
         self.tilt_deg = _gm(
             self.tilt_deg, p.tilt_sigma_deg, p.tilt_correlation_s, dt_s, rng.standard_normal(2)
         )
+        self.thrust_tilt_deg = _gm(
+            self.thrust_tilt_deg,
+            p.thrust_tilt_sigma_deg,
+            p.tilt_correlation_s,
+            dt_s,
+            self._rng_push.standard_normal(2),
+        )
+        self._drift_push = _gm(
+            self._drift_push,
+            p.estimate_drift_sigma_m_s2,
+            p.tilt_correlation_s,
+            dt_s,
+            self._rng_push.standard_normal(2),
+        )
         self._push_z = float(
             _gm(
                 np.array([self._push_z]),
@@ -165,11 +199,14 @@ class EstimatorError:
             return
         # Levelled to the estimate: the true thrust leans by the error (pitch error -> along
         # the heading, roll error -> across it).
-        fwd = -GRAVITY_M_S2 * math.tan(math.radians(self.pitch_deg))
-        right = GRAVITY_M_S2 * math.tan(math.radians(self.roll_deg))
+        roll_t, pitch_t = (math.radians(float(x)) for x in self.thrust_tilt_deg)
+        fwd = -GRAVITY_M_S2 * math.tan(pitch_t)
+        right = GRAVITY_M_S2 * math.tan(roll_t)
         c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
         self.push_ned_m_s2 = np.array([c * fwd - s * right, s * fwd + c * right, self._push_z])
+        df, dr = (float(x) for x in self._drift_push)
+        drift = np.array([c * df - s * dr, s * df + c * dr, 0.0])
         u = self.missed_velocity_ned_m_s
-        self.missed_velocity_ned_m_s = u + (self.push_ned_m_s2 - self._drag * u) * dt_s
+        self.missed_velocity_ned_m_s = u + (self.push_ned_m_s2 + drift - self._drag * u) * dt_s
         m = self.missed_position_ned_m
         self.missed_position_ned_m = m + (u - m / p.position_correction_s) * dt_s

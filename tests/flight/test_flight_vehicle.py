@@ -24,7 +24,13 @@ from aerobridge.flight.errors import (
     WatchdogTripped,
 )
 from aerobridge.flight.mavsdk_vehicle import MavsdkVehicle, distance_3d_m
-from aerobridge.flight.types import FlightMode, StatusSeverity, VelocityBody, VelocityNed
+from aerobridge.flight.types import (
+    AccelerationNed,
+    FlightMode,
+    StatusSeverity,
+    VelocityBody,
+    VelocityNed,
+)
 from aerobridge.geometry import GeoPoint, geodetic_from_ned, ned_from_geodetic, wrap_deg
 from aerobridge.log import read_flight_log
 from tests.flight.conftest import TAKEOFF_ALT_M, Target, events, flight_cfg, start_sim, stop_target
@@ -54,11 +60,15 @@ def velocity_yaw(v: MavsdkVehicle) -> tuple[np.ndarray, float, float]:
     )
 
 
-async def stream(v: MavsdkVehicle, setpoint: VelocityBody | VelocityNed, duration_s: float) -> None:
+async def stream(
+    v: MavsdkVehicle, setpoint: VelocityBody | VelocityNed | AccelerationNed, duration_s: float
+) -> None:
     t_end = now_s() + duration_s
     while now_s() < t_end:
         if isinstance(setpoint, VelocityBody):
             await v.set_velocity_body(setpoint)
+        elif isinstance(setpoint, AccelerationNed):
+            await v.set_acceleration_ned(setpoint)
         else:
             await v.set_velocity_ned(setpoint)
         await asyncio.sleep(SETPOINT_PERIOD_S)
@@ -117,7 +127,7 @@ async def test_card_ready_arm_takeoff_goto_hold_land(
     assert not [e for e in read_flight_log(flight_log) if e.get("level") == "error"]
 
 
-async def test_offboard_body_then_ned_velocity_tracked(
+async def test_offboard_body_then_ned_velocity_then_acceleration_tracked(
     target: Target, flying: MavsdkVehicle
 ) -> None:
     v = flying
@@ -159,6 +169,26 @@ async def test_offboard_body_then_ned_velocity_tracked(
     assert 0.6 < east < 1.2
     assert north == pytest.approx(0.0, abs=0.4)
     assert wrap_deg(yaw - 90.0) == pytest.approx(0.0, abs=8.0)
+
+    # Acceleration only (no velocity loop): 1.5 m/s^2 west for 1 s against SIH's drag takes
+    # about 1.5 m/s off the eastward speed (v' = a - k v); a velocity loop would have held it.
+    # Judged on the truth where there is one (the EKF's velocity strays 0.3-0.65 m/s on SIH).
+    def velocity() -> np.ndarray:
+        return target.truth().v_ned_m_s if target.has_truth else velocity_yaw(v)[0]
+
+    t_acc, before = now_s(), velocity()
+    await stream(v, AccelerationNed(east_m_s2=-1.5, yaw_deg=90.0), 1.0)
+    change = velocity() - before
+    assert -float(change[1]) > 0.8
+    # North and height held to the push of the attitude error (0.3 m/s^2 on SIH), no more.
+    assert abs(float(change[0])) < 0.5 and abs(float(change[2])) < 0.5
+    _, yaw, _t = velocity_yaw(v)
+    assert wrap_deg(yaw - 90.0) == pytest.approx(0.0, abs=8.0)  # the yaw went with it
+    if target.tap is not None:
+        sent = target.tap.of_type("SET_POSITION_TARGET_LOCAL_NED", since_s=t_acc)
+        acc = [m for m in sent if math.isnan(m.vx)]
+        assert acc and all(m.afy == pytest.approx(-1.5) and math.isnan(m.x) for m in acc)
+    await stream(v, VelocityNed(yaw_deg=90.0), 1.0)
 
     await v.stop_offboard()
     await v.wait_flight_mode(FlightMode.HOLD, 10.0)
@@ -205,6 +235,29 @@ async def test_watchdog_stale_setpoints_zero_then_hold(
             lambda: float(np.linalg.norm(target.truth().v_ned_m_s[:2])) < 0.5, 10.0
         )
         assert float(np.linalg.norm(target.truth().v_ned_m_s[:2])) < 0.5
+
+
+@pytest.mark.parametrize("target", ["sim"], indirect=True)  # the wire: the simulator's tap
+async def test_a_stalled_acceleration_setpoint_becomes_zero_velocity(
+    target: Target, flying: MavsdkVehicle
+) -> None:
+    # MAVSDK repeats the last setpoint by itself: an acceleration repeated keeps accelerating,
+    # so the watchdog's zero is a velocity (NED, at the last yaw), never a zero acceleration.
+    v = flying
+    v.cfg = v.cfg.model_copy(update={"setpoint_stale_s": 0.3})
+    v._watchdog.stale_s = 0.3
+    await v.start_offboard(VelocityNed(yaw_deg=45.0))
+    await stream(v, AccelerationNed(north_m_s2=0.5, yaw_deg=45.0), 0.5)
+    t_last = now_s()
+    await asyncio.wait_for(v.offboard_ended.wait(), 10.0)
+    assert isinstance(v.offboard_error(), WatchdogTripped)
+    await v.wait_flight_mode(FlightMode.HOLD, 10.0)  # after the zero
+    assert target.tap is not None
+    sent = target.tap.of_type("SET_POSITION_TARGET_LOCAL_NED", since_s=t_last)
+    zeros = [m for m in sent if (m.vx, m.vy, m.vz) == (0.0, 0.0, 0.0)]
+    assert zeros and all(m.coordinate_frame == 1 for m in zeros)
+    assert all(m.yaw == pytest.approx(math.radians(45.0)) for m in zeros)
+    assert all(not math.isnan(m.vx) for m in sent[sent.index(zeros[0]) :])
 
 
 async def test_offboard_loss_failsafe_is_reported_not_fought(

@@ -116,6 +116,33 @@ def test_the_loop_flies_the_estimate_so_its_error_moves_the_truth() -> None:
     assert s.v_ned_m_s[0] == pytest.approx(-0.3, abs=0.02)
 
 
+def test_acceleration_only_bypasses_the_velocity_loop_and_its_estimate() -> None:
+    # PX4's acceleration-only offboard: velocity NaN, the acceleration is the setpoint. SIH's
+    # drag is not compensated (v' = a - k v), and an estimator that believes 0.3 m/s more
+    # north than the truth moves nothing (the velocity loop it would fly is off).
+    nan = np.full(3, np.nan)
+    cmd = dyn.DynamicsInput(
+        nan, a_ff_ned_m_s2=np.array([1.0, 0.0, 0.0]), v_est_error_ned_m_s=np.array([0.3, 0, 0])
+    )
+    s, _ = run(hover(), cmd, 1.0)
+    k = P.drag_per_s
+    expected = (1.0 / k) * (1.0 - math.exp(-k * 1.0))  # 0.63 m/s after 1 s
+    assert s.v_ned_m_s[0] == pytest.approx(expected, abs=0.08)  # the attitude loop's lag
+    assert np.allclose(s.vel_integral_m_s2, 0.0)
+    assert abs(s.v_ned_m_s[2]) < 0.01 and abs(s.v_ned_m_s[1]) < 1e-9  # holds height: hover thrust
+    # The same acceleration on top of a velocity loop is a feed-forward: the loop still flies
+    # its estimate, so the error shows up and the integrator works.
+    both = dyn.DynamicsInput(np.zeros(3), a_ff_ned_m_s2=np.array([1.0, 0.0, 0.0]))
+    s2, _ = run(hover(), both, 1.0)
+    assert s2.v_ned_m_s[0] < s.v_ned_m_s[0] - 0.2
+    assert s2.vel_integral_m_s2[0] != 0.0
+    # One axis free, the others looped: a NaN is per axis.
+    mixed = dyn.DynamicsInput(np.array([np.nan, 0.5, 0.0]), a_ff_ned_m_s2=np.array([1.0, 0, 0]))
+    s3, _ = run(hover(), mixed, 1.0)
+    assert s3.v_ned_m_s[0] == pytest.approx(expected, abs=0.08)
+    assert s3.v_ned_m_s[1] > 0.2 and s3.vel_integral_m_s2[0] == 0.0
+
+
 def test_thrust_scale_sags_and_disturbance_pushes() -> None:
     s, _ = run(hover(), dyn.DynamicsInput(np.zeros(3)), 0.5, thrust_scale=0.9)
     assert s.v_ned_m_s[2] > 0.05  # sinking
