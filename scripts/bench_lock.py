@@ -248,7 +248,7 @@ def run_once(
     monitor = SafetyMonitor(replace(safety_limits(cfg), floor_down_m=None))
     sc = cfg.mission.safety
     hold_cap = gs.hold_cap_m_s or (sc.hold_speed_m_s, sc.hold_vertical_speed_m_s)
-    column_m = sc.keepout_radius_m + sc.keepout_margin_m  # the app's column round the estimate
+    column_m = sc.column_m  # the app's column round the estimate
     # The slides: in the world as mounted round the receiver's body origin (the sim's board
     # offset, as aerobridge.sim.world_battery), in the app round the board centre (ebs_dispense).
     a = cfg.airframe

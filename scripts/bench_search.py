@@ -68,7 +68,7 @@ def run_search(
     s = m.search
     truth = replace(camera, edge_margin_deg=1.0)
     unc = GpsUncertainty.combine(SIGMA_H_M, SIGMA_H_M, SIGMA_V_M, SIGMA_V_M, s.coverage_sigma)
-    clearance = m.safety.keepout_radius_m + m.safety.keepout_margin_m + s.drift_margin_m
+    clearance = m.safety.column_m + s.drift_margin_m
     spec = SearchSpec(
         clearance,
         (s.look_height_m,),

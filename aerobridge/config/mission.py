@@ -144,6 +144,12 @@ class SafetyConfig(Section):
         "measured drift cancelled, instead of a zero setpoint",
     )
 
+    @property
+    def column_m(self) -> float:
+        """The column the planners keep round the receiver's estimated axis: the keep-out radius
+        plus the planner's margin (what the world checks is the bare radius)."""
+        return self.keepout_radius_m + self.keepout_margin_m
+
 
 class LockGainsConfig(Section):
     """Body-velocity lock law: v = v_receiver + kp * error + kv * (v_receiver - v_ebs) +
@@ -570,7 +576,7 @@ class MissionConfig(Section):
 
     @model_validator(mode="after")
     def _keepout_leaves_handoff_legal(self) -> MissionConfig:
-        reach = self.safety.keepout_radius_m + self.safety.keepout_margin_m
+        reach = self.safety.column_m
         if reach >= self.handoff.horizontal_separation_m:
             raise ValueError(
                 "safety.keepout_radius_m + keepout_margin_m must be less than "

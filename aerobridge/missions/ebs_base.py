@@ -65,7 +65,7 @@ def departure_legs(ctx: EbsContext, p_rec: Vec3 | None = None) -> list[Waypoint]
     if own is None or home is None or p_rec is None:
         return []
     s = ctx.m.safety
-    keepout = KeepOut(p_rec, s.keepout_radius_m + s.keepout_margin_m + DEPARTURE_MARGIN_M)
+    keepout = KeepOut(p_rec, s.column_m + DEPARTURE_MARGIN_M)
     goal = np.array([home[0], home[1], own.p_ned_m[2]])
     if keepout.segment_clear(own.p_ned_m, goal):
         return []

@@ -66,7 +66,7 @@ class EbsContext:
             h.horizontal_separation_m,
             h.standoff_distance_m,
             m.search.look_height_m,
-            s.keepout_radius_m + s.keepout_margin_m,
+            s.column_m,
         )
         self.setpoints = SetpointPath(
             cfg, vehicle, self.own, self.tracker, self.desk, self.geometry, clock, self.log
@@ -87,7 +87,7 @@ class EbsContext:
     def search_clearance_m(self) -> float:
         """How far (horizontally) the EBS keeps from every place the receiver may be."""
         s = self.m.safety
-        return s.keepout_radius_m + s.keepout_margin_m + self.m.search.drift_margin_m
+        return s.column_m + self.m.search.drift_margin_m
 
     def standoff_distance_m(self, job: ServiceJob) -> float:
         """Outside the keep-out inflated by the whole GPS uncertainty, with room to spare."""

@@ -188,7 +188,7 @@ class Reacquire(EbsPhase):
         (occlusion_10s_lock: 0.09 m from its axis, 3.7 m above)."""
         m = self.ctx.m
         s = m.safety
-        widest = s.keepout_radius_m + s.keepout_margin_m + BLIND_DRIFT_MAX_M
+        widest = s.column_m + BLIND_DRIFT_MAX_M
         glide = 2.0 * max(m.handoff.glide_end_distance_m, m.ebs.go_round_radius_m)
         return max(glide, widest + LOOKOUT_STOP_MARGIN_M)
 
@@ -207,7 +207,7 @@ class Reacquire(EbsPhase):
             return SUCCESS
         s = ctx.m.safety
         drift = ctx.tracker.blind_drift_m(now_s)
-        column = KeepoutOverride(self.last_seen, s.keepout_radius_m + s.keepout_margin_m + drift)
+        column = KeepoutOverride(self.last_seen, s.column_m + drift)
         own = ctx.own.pose()
         yaw = 0.0 if own is None else bearing_deg(own.p_ned_m, self.last_seen)
         tracked = await ctx.setpoints.track(self.lookout, yaw, dt_s, False, False, keepout=column)

@@ -220,7 +220,7 @@ class SetpointPath:
             # velocity lag, and a hold wandering 5-20 cm (the honest world) carried the EBS
             # 1-10 mm inside the bare 0.40 m column after the envelope had turned it back at
             # the edge (fault suite: grazes in 6 of the first 20 scenarios).
-            return est.p_ned_m, s.keepout_radius_m + s.keepout_margin_m, None
+            return est.p_ned_m, s.column_m, None
         job = self.desk.job
         if job is None:
             return None, None, None
@@ -228,9 +228,9 @@ class SetpointPath:
         # round where the receiver was last seen and grown by how far it may have gone since.
         seen = self.tracker.receiver_gps_ned_m(job.handoff_id)
         if seen is not None:
-            grown = s.keepout_radius_m + s.keepout_margin_m
+            grown = s.column_m
             return seen, grown + self.tracker.blind_drift_m(self.clock.now()), None
-        clearance = s.keepout_radius_m + s.keepout_margin_m + self.m.search.drift_margin_m
+        clearance = s.column_m + self.m.search.drift_margin_m
         return job.p_receiver_ned_m, job.uncertainty.radius_m + clearance, None
 
     def _drift_velocity(
