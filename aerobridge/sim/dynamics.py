@@ -215,7 +215,8 @@ def step(
         e = np.where(looped, v_sp - v_est, 0.0)
         a_sp = np.where(looped, kp * e + integral - kd * v_dot, 0.0)
         if cmd.a_ff_ned_m_s2 is not None:
-            a_sp = a_sp + np.nan_to_num(np.asarray(cmd.a_ff_ned_m_s2, dtype=np.float64))
+            a_ff = np.asarray(cmd.a_ff_ned_m_s2, dtype=np.float64)
+            a_sp = a_sp + np.where(np.isfinite(a_ff), a_ff, 0.0)
         thrust_cmd, saturated = thrust_from_acceleration(a_sp, params)
         if not saturated and not state.on_ground:
             lim = params.integrator_limit_m_s2

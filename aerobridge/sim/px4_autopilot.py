@@ -473,7 +473,7 @@ class Autopilot:
             # Position setpoints are relative to the local origin (home), as PX4's local frame.
             tgt = _Target(local_origin + sp.p_ned_m, est.yaw_deg, self._cruise_m_s())
             v = np.where(np.isnan(v), 0.0, v) + self._velocity_to(est, tgt, 3.0, 1.5)
-        if not sp.type_mask & _IGNORE_YAW:
+        if not sp.type_mask & _IGNORE_YAW and math.isfinite(sp.yaw_deg):  # NaN: no yaw setpoint
             rate = self._yaw_rate_to(est, sp.yaw_deg)
         elif not sp.type_mask & _IGNORE_YAW_RATE:
             rate = sp.yaw_rate_deg_s

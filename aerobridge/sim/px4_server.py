@@ -362,27 +362,7 @@ class Px4Server:
         return self.autopilot.reposition(t, target, yaw_deg, speed)
 
     def _on_setpoint(self, msg: Any, _sender: Address) -> None:
-        sp = OffboardSetpoint(
-            frame=msg.coordinate_frame,
-            type_mask=msg.type_mask,
-            p_ned_m=np.array([msg.x, msg.y, msg.z], dtype=np.float64),
-            v_ned_m_s=np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64),
-            yaw_deg=math.degrees(msg.yaw),
-            yaw_rate_deg_s=math.degrees(msg.yaw_rate),
-            t_s=self.hooks.sim_time_s(),
-            a_ned_m_s2=np.array([msg.afx, msg.afy, msg.afz], dtype=np.float64),
-        )
-        # PX4 leaves NaN setpoints out of its controller; a NaN velocity beside a finite
-        # acceleration is the acceleration-only setpoint (``AccelerationNed``). Without one, a
-        # NaN velocity stays what it was here before: zero.
-        accel_given = (sp.type_mask & IGNORE_ACC) != IGNORE_ACC and bool(
-            np.isfinite(sp.a_ned_m_s2).any()
-        )
-        if not accel_given:
-            sp.v_ned_m_s = np.nan_to_num(sp.v_ned_m_s)
-        if not math.isfinite(sp.yaw_rate_deg_s):
-            sp.yaw_rate_deg_s = 0.0
-        self.autopilot.on_setpoint(sp)
+        self.autopilot.on_setpoint(setpoint_from_message(msg, self.hooks.sim_time_s()))
 
     # -- parameters --------------------------------------------------------------------------
 
@@ -454,3 +434,30 @@ def _param_name(raw: Any) -> str:
 
 
 __all__ = ["TEMPORARILY_REJECTED", "Px4Server", "VehicleHooks"]
+
+
+def setpoint_from_message(msg: Any, t_s: float) -> OffboardSetpoint:
+    """SET_POSITION_TARGET_LOCAL_NED as PX4 reads it: a non-finite value (NaN, or an infinity
+    off the link) is no setpoint for that field (PX4_ISFINITE). A NaN velocity beside a finite
+    acceleration is the acceleration-only setpoint (``AccelerationNed``); without one, a NaN
+    velocity stays what it was here before: zero."""
+    sp = OffboardSetpoint(
+        frame=msg.coordinate_frame,
+        type_mask=msg.type_mask,
+        p_ned_m=np.array([msg.x, msg.y, msg.z], dtype=np.float64),
+        v_ned_m_s=np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64),
+        yaw_deg=math.degrees(msg.yaw),
+        yaw_rate_deg_s=math.degrees(msg.yaw_rate),
+        t_s=t_s,
+        a_ned_m_s2=np.array([msg.afx, msg.afy, msg.afz], dtype=np.float64),
+    )
+    for field in (sp.p_ned_m, sp.v_ned_m_s, sp.a_ned_m_s2):
+        field[~np.isfinite(field)] = np.nan
+    accel_given = (sp.type_mask & IGNORE_ACC) != IGNORE_ACC and bool(
+        np.isfinite(sp.a_ned_m_s2).any()
+    )
+    if not accel_given:
+        sp.v_ned_m_s = np.nan_to_num(sp.v_ned_m_s)
+    if not math.isfinite(sp.yaw_rate_deg_s):
+        sp.yaw_rate_deg_s = 0.0
+    return sp

@@ -15,8 +15,10 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from aerobridge.sim.px4_autopilot import ACCEPTED
 from aerobridge.sim.px4_modes import Px4Mode
-from aerobridge.sim.vehicle import SimVehicle
+from aerobridge.sim.px4_server import setpoint_from_message
+from aerobridge.sim.vehicle import SimVehicle, SimVehicleParams
 
 from .conftest import WAIT_S, fast_params, free_udp_port, until
 
@@ -277,3 +279,48 @@ async def test_gcs_gets_the_streams_and_forwarded_companion_status_text() -> Non
         companion.close()
         gcs.close()
         await vehicle.stop()
+
+
+def _hostile_setpoint(**fields: float) -> Any:
+    f = {"x": math.nan, "y": math.nan, "z": math.nan, "vx": math.nan, "vy": math.nan}
+    f.update({"vz": math.nan, "afx": 0.0, "afy": 0.0, "afz": 0.0, "yaw": 0.0, "yaw_rate": 0.0})
+    f.update(fields)
+    return mavlink.MAVLink_set_position_target_local_ned_message(
+        0, 1, 1, 1, int(f.pop("type_mask", 0x800)), **f
+    )
+
+
+def test_non_finite_setpoint_fields_off_the_link_are_no_setpoint() -> None:
+    # An infinity is not a setpoint (PX4_ISFINITE): the acceleration-only setpoint keeps its
+    # finite axis, a NaN yaw holds the heading, all-infinite fields fly zero velocity.
+    sp = setpoint_from_message(_hostile_setpoint(afx=math.inf, afy=1.0, afz=-math.inf), 0.0)
+    assert np.isnan(sp.a_ned_m_s2[[0, 2]]).all() and sp.a_ned_m_s2[1] == 1.0
+    assert np.isnan(sp.v_ned_m_s).all()
+    flat = setpoint_from_message(
+        _hostile_setpoint(vx=math.inf, vy=-math.inf, afx=math.inf, afy=math.nan, afz=math.inf), 0.0
+    )
+    assert np.array_equal(flat.v_ned_m_s, np.zeros(3))
+
+    params = SimVehicleParams(px4_params={"MIS_TAKEOFF_ALT": 3.0}, gps_fix_delay_s=0.2, ideal=True)
+    v = SimVehicle(instance=0, params=params, seed=1, run_physics=False)
+    dt = 0.01
+    for _ in range(50):
+        v.step(dt)
+    assert v.autopilot.arm(v.sim_time_s(), True, False, v.arming_inputs()) == ACCEPTED
+    v.on_armed()
+    assert v.autopilot.takeoff(v.sim_time_s()) == ACCEPTED
+    for _ in range(1500):
+        v.step(dt)
+    yaw0 = v.truth.yaw_deg
+    hostile = _hostile_setpoint(afx=math.inf, afy=1.0, afz=-math.inf, yaw=math.nan)
+    for k in range(300):
+        v.autopilot.on_setpoint(setpoint_from_message(hostile, v.sim_time_s()))
+        if k == 5:
+            v.autopilot.set_mode(v.sim_time_s(), Px4Mode.OFFBOARD)
+        v.step(dt)
+    tr = v.truth
+    assert tr.mode == Px4Mode.OFFBOARD
+    assert np.isfinite(tr.p_ned_m).all() and np.isfinite(tr.v_ned_m_s).all()
+    assert tr.v_ned_m_s[1] > 0.5  # the finite axis is flown
+    assert abs(tr.v_ned_m_s[0]) < 0.05 and abs(tr.v_ned_m_s[2]) < 0.05  # the others: nothing
+    assert tr.yaw_deg == pytest.approx(yaw0, abs=0.5)
