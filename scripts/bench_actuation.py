@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import math
 import os
 import sys
 import tempfile
@@ -34,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from aerobridge.config.flight import FlightConfig
+from aerobridge.control.lock import saturate_ned
 from aerobridge.flight.mavsdk_vehicle import MavsdkVehicle
 from aerobridge.flight.types import AccelerationNed, VelocityNed
 from aerobridge.geometry import GeoPoint, ned_from_geodetic
@@ -58,24 +58,18 @@ class Law:
     kd: float
     ki: float
     limit: float  # horizontal speed (vel) or acceleration (acc)
+    vertical_limit: float
 
 
 LAWS = (
-    Law("vel: lock gains (kp 8, ki 4, kv 3)", "vel", 8.0, 3.0, 4.0, 1.0),
-    Law("acc: w 2.5 rad/s, zeta 0.9", "acc", 6.25, 4.5, 3.0, 3.0),
+    Law("vel: lock gains (kp 8, ki 4, kv 3)", "vel", 8.0, 3.0, 4.0, 1.0, 0.6),
+    Law("acc: w 2.5 rad/s, zeta 0.9", "acc", 6.25, 4.5, 3.0, 3.0, 3.0),
 )
 
 
 def command(law: Law, e: np.ndarray, v: np.ndarray, integ: np.ndarray) -> np.ndarray:
     """The law's NED output (velocity or acceleration), saturated."""
-    out = law.kp * e - law.kd * v + law.ki * integ
-    h = math.hypot(float(out[0]), float(out[1]))
-    if h > law.limit:
-        out[:2] *= law.limit / h
-    out[2] = float(
-        np.clip(out[2], -0.6 if law.kind == "vel" else -3.0, 0.6 if law.kind == "vel" else 3.0)
-    )
-    return out
+    return saturate_ned(law.kp * e - law.kd * v + law.ki * integ, law.limit, law.vertical_limit)
 
 
 async def hold(v: MavsdkVehicle, truth: TruthFn, law: Law, hold_s: float) -> dict[str, float]:

@@ -62,6 +62,7 @@ from aerobridge.control.lock import (
     LockIntegrator,
     VelocityCommand,
     junction_tilt_ned,
+    saturate_ned,
 )
 from aerobridge.control.relative import R_BODY_BOARD, CameraMount, OwnPose, observe_receiver
 from aerobridge.control.safety import SafetyMonitor, StepInputs, control_step
@@ -375,11 +376,11 @@ def run_once(
             e_a = target - own.p_ned_m
             if float(np.linalg.norm(e_a)) < gains.integral_radius_m:
                 acc_integral = acc_integral + e_a * ctrl_dt
-            a_cmd = kp_a * e_a + kd_a * (v_ff - own.v_ned_m_s) + ki_a * acc_integral
-            a_h = math.hypot(float(a_cmd[0]), float(a_cmd[1]))
-            if a_h > gains.max_accel_m_s2:
-                a_cmd[:2] *= gains.max_accel_m_s2 / a_h
-            a_cmd[2] = float(np.clip(a_cmd[2], -gains.max_accel_m_s2, gains.max_accel_m_s2))
+            a_cmd = saturate_ned(
+                kp_a * e_a + kd_a * (v_ff - own.v_ned_m_s) + ki_a * acc_integral,
+                gains.max_accel_m_s2,
+                gains.max_accel_m_s2,
+            )
             ebs.autopilot.on_setpoint(
                 OffboardSetpoint(
                     FRAME_LOCAL_NED,
