@@ -251,18 +251,29 @@ async def sim_target() -> AsyncIterator[Target]:
         await stop_target(t)
 
 
+async def _connect(target: Target) -> MavsdkVehicle:
+    v = MavsdkVehicle(flight_cfg(), name="v0")
+    await v.connect(target.url, 15.0)
+    return v
+
+
+async def _release(v: MavsdkVehicle, target: Target, holder: SessionPx4) -> None:
+    try:
+        if target.kind == "sitl":
+            await reset_for_next_test(v, target, holder)
+    finally:
+        await v.close()
+
+
 @pytest.fixture
 async def vehicle(
     target: Target, flight_log: Path, session_px4: SessionPx4
 ) -> AsyncIterator[MavsdkVehicle]:
-    v = MavsdkVehicle(flight_cfg(), name="v0")
-    await v.connect(target.url, 15.0)
+    v = await _connect(target)
     try:
         yield v
     finally:
-        if target.kind == "sitl":
-            await reset_for_next_test(v, target, session_px4)
-        await v.close()
+        await _release(v, target, session_px4)
 
 
 # How long a PX4 just landed and reset may take to be ready to arm again before the next test
@@ -299,12 +310,48 @@ async def reset_for_next_test(v: MavsdkVehicle, target: Target, holder: SessionP
         holder.restart()
 
 
+async def _take_off(v: MavsdkVehicle) -> None:
+    await v.wait_until_ready(30.0)
+    await v.arm()
+    await v.takeoff(TAKEOFF_ALT_M, 30.0)
+
+
 @pytest.fixture
-async def flying(vehicle: MavsdkVehicle) -> MavsdkVehicle:
-    await vehicle.wait_until_ready(30.0)
-    await vehicle.arm()
-    await vehicle.takeoff(TAKEOFF_ALT_M, 30.0)
-    return vehicle
+async def flying(
+    target: Target, flight_log: Path, session_px4: SessionPx4
+) -> AsyncIterator[MavsdkVehicle]:
+    """A vehicle in the air at ``TAKEOFF_ALT_M``.
+
+    A PX4 SITL of ours that fails to take off gets one fresh PX4 and a second try: on the 2-core
+    CI host PX4 has lost its barometer and compass to a stall between tests and then climbed
+    to nowhere (fresh-clone CI, 2026-12-25: take-off timed out at -1.73 m, "No valid data from
+    barometer 0"). What the tests judge starts after the take-off, so the retry hides no verdict;
+    a second failure is the test's error."""
+    v = await _connect(target)
+    try:
+        await _take_off(v)
+    except FlightError as err:
+        if target.px4 is None:
+            await _release(v, target, session_px4)
+            raise
+        warnings.warn(f"PX4 SITL did not take off, retrying on a fresh PX4: {err}", stacklevel=1)
+        with contextlib.suppress(Exception):
+            await v.close()
+        session_px4.restart()
+        px4 = session_px4.get()
+        gt = px4.truth()
+        target.px4, target.url = px4, px4.mavsdk_url
+        target.origin = gt.position if gt else None
+        v = await _connect(target)
+        try:
+            await _take_off(v)
+        except BaseException:
+            await _release(v, target, session_px4)
+            raise
+    try:
+        yield v
+    finally:
+        await _release(v, target, session_px4)
 
 
 def truth_origin(target: Target) -> Callable[[GeoPoint], np.ndarray]:
