@@ -98,7 +98,8 @@ class DynamicsInput:
     closes on truth + ``v_est_error_ned_m_s`` (the estimator's error; None: none).
 
     An axis whose velocity is NaN has no velocity loop, as in PX4's ``PositionControl`` (a NaN
-    setpoint has no influence and its integrator is zeroed); ``a_ff_ned_m_s2`` is added to the
+    setpoint has no influence, and its velocity error is set to zero, so the integrator
+    keeps its value and comes back with the next velocity setpoint); ``a_ff_ned_m_s2`` is added to the
     acceleration setpoint on every axis (PX4's acceleration feed-forward, an offboard
     acceleration setpoint). Velocity NaN plus an acceleration is PX4's acceleration-only
     offboard: the estimator's velocity error then moves nothing, its attitude error still does
@@ -221,7 +222,6 @@ def step(
         if not saturated and not state.on_ground:
             lim = params.integrator_limit_m_s2
             integral = np.clip(integral + ki * e * dt_s, -lim, lim)
-        integral = np.where(looped, integral, 0.0)
         # The attitude loop turns the thrust vector toward the command.
         w = min(1.0, dt_s / params.attitude_tau_s)
         thrust = (thrust_now + (thrust_cmd - thrust_now) * w) * thrust_scale

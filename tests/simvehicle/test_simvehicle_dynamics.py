@@ -4,6 +4,7 @@ attitude, wind and the integrator, the estimate-driven loop, gusts, ground."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -141,6 +142,12 @@ def test_acceleration_only_bypasses_the_velocity_loop_and_its_estimate() -> None
     s3, _ = run(hover(), mixed, 1.0)
     assert s3.v_ned_m_s[0] == pytest.approx(expected, abs=0.08)
     assert s3.v_ned_m_s[1] > 0.2 and s3.vel_integral_m_s2[0] == 0.0
+    # PX4 zeroes a NaN axis's velocity error, not its integrator (PositionControl
+    # _velocityControl: setZeroIfNanVector3f(vel_error)): learnt in a wind, it is kept through
+    # acceleration setpoints and flies again with the next velocity setpoint.
+    learnt = replace(hover(), vel_integral_m_s2=np.array([0.7, -0.4, 0.0]))
+    s4, _ = run(learnt, dyn.DynamicsInput(nan, a_ff_ned_m_s2=np.zeros(3)), 1.0)
+    assert s4.vel_integral_m_s2[0:2] == pytest.approx([0.7, -0.4])
 
 
 def test_thrust_scale_sags_and_disturbance_pushes() -> None:
