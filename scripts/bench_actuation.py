@@ -64,7 +64,12 @@ class Law:
 LAWS = (
     Law("vel: lock gains (kp 8, ki 4, kv 3)", "vel", 8.0, 3.0, 4.0, 1.0, 0.6),
     Law("acc: w 2.5 rad/s, zeta 0.9", "acc", 6.25, 4.5, 3.0, 3.0, 3.0),
+    # Stiffer: on PX4 SITL w 3 oscillated at 0.75 Hz in 3 of 7 flights, w 4-5 in every one
+    # (2026-12-25); the simulated vehicle must not be kinder (docs/simulated-vehicle.md).
+    Law("acc: w 3 rad/s, zeta 0.9", "acc", 9.0, 5.4, 6.0, 3.0, 3.0),
+    Law("acc: w 4 rad/s, zeta 0.9", "acc", 16.0, 7.2, 8.0, 3.0, 3.0),
 )
+DEFAULT_LAWS = LAWS[:2]
 
 
 def command(law: Law, e: np.ndarray, v: np.ndarray, integ: np.ndarray) -> np.ndarray:
@@ -175,16 +180,23 @@ async def main() -> int:
     ap.add_argument("--only", choices=("px4", "sim"))
     ap.add_argument("--instance", type=int, default=4, help="PX4 SITL instance")
     ap.add_argument("--seed", type=int, default=0, help="first seed of the simulated vehicle")
+    ap.add_argument("--laws", default="", help="';'-separated law names (default: the first two)")
     args = ap.parse_args()
     configure_logging(level="warning")
     targets = ["px4", "sim"] if args.only is None else [args.only]
+    picked = [x.strip() for x in args.laws.split(";") if x.strip()]
+    laws = [law for law in LAWS if law.name in picked] if picked else list(DEFAULT_LAWS)
+    if picked and len(laws) != len(picked):
+        names = "; ".join(law.name for law in LAWS)
+        print(f"bench_actuation: unknown law in {args.laws!r}; known: {names}", file=sys.stderr)
+        return 2
     if "px4" in targets and not os.environ.get("AEROBRIDGE_PX4_SITL"):
         print("bench_actuation: AEROBRIDGE_PX4_SITL is not set (docs/sitl.md); --only sim", file=sys.stderr)  # fmt: skip
         return 2
     rows: list[tuple[str, str, dict[str, float]]] = []
     for r in range(args.rounds):
         for tgt in targets:
-            for law in LAWS:
+            for law in laws:
                 if tgt == "px4":
                     res = await on_px4(law, args.hold_s, args.instance)
                 else:
@@ -197,7 +209,7 @@ async def main() -> int:
         print(f"{tgt:6s} {name:36s} {res['mean_cm']:8.2f} {res['p95_cm']:7.2f} {res['max_cm']:7.2f} {res['h_rms_cm']:9.2f} {res['within_2cm_pct']:8.1f}")  # fmt: skip
     print("mean over rounds:")
     for tgt in targets:
-        for law in LAWS:
+        for law in laws:
             got = [res for t, n, res in rows if t == tgt and n == law.name]
             m = {k: float(np.mean([g[k] for g in got])) for k in got[0]}
             print(f"{tgt:6s} {law.name:36s} {m['mean_cm']:8.2f} {m['p95_cm']:7.2f} {m['max_cm']:7.2f} {m['h_rms_cm']:9.2f} {m['within_2cm_pct']:8.1f}")  # fmt: skip

@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from aerobridge.config import AppConfig
+from aerobridge.control.accel_loop import AccelLoop, AccelLoopGains
 from aerobridge.control.approach import ApproachGeometry, handoff_target
 from aerobridge.control.dispense_gate import (
     RelativeSample,
@@ -73,6 +74,8 @@ from aerobridge.missions.ebs_dispense import gate_limits, slide_geometry
 from aerobridge.missions.ebs_setpoints import (
     FEEDFORWARD_MAX_M_S,
     FEEDFORWARD_MAX_STD_M_S,
+    accel_loop_gains,
+    hold_law_gains,
     safety_limits,
 )
 from aerobridge.missions.ebs_tracker import _filter, camera_mount
@@ -102,6 +105,9 @@ class GainSet:
     # acceleration-only offboard (scripts/bench_actuation.py). Not through the safety envelope
     # (it shapes velocities): a measurement of the actuation path, not a flyable law yet.
     accel_pid: tuple[float, float, float] | None = None
+    # The app's hold on acceleration setpoints (mission.hold_accel): the law (its hold gains,
+    # ebs_setpoints.hold_law_gains) through the envelope, then control/accel_loop.py.
+    hold_accel: AccelLoopGains | None = None
 
 
 @dataclass(frozen=True)
@@ -122,6 +128,22 @@ class Condition:
 def _gains(cfg: AppConfig) -> LockGains:
     g = cfg.mission.lock_gains
     return LockGains(**{k: getattr(g, k) for k in LockGains.__dataclass_fields__})
+
+
+def _send_acceleration(ebs: SimVehicle, a_ned_m_s2: np.ndarray, yaw_deg: float) -> None:
+    """PX4's acceleration-only offboard setpoint, as ``MavsdkVehicle.set_acceleration_ned``."""
+    ebs.autopilot.on_setpoint(
+        OffboardSetpoint(
+            FRAME_LOCAL_NED,
+            ACCELERATION_AND_YAW,
+            np.zeros(3),
+            np.zeros(3),
+            yaw_deg,
+            0.0,
+            ebs.sim_time_s(),
+            a_ned_m_s2=a_ned_m_s2,
+        )
+    )
 
 
 def _fly_to_hover(v: SimVehicle, alt_m: float) -> None:
@@ -280,6 +302,7 @@ def run_once(
     errs: list[float] = []
     errs_hv: list[tuple[float, float]] = []  # horizontal distance, vertical (down) error
     acc_integral = np.zeros(3)
+    accel_loop = AccelLoop()
     jerrs: list[tuple[float, float, float]] = []
     gate_true: list[bool] = []
     jtilts: list[float] = []
@@ -381,18 +404,7 @@ def run_once(
                 gains.max_accel_m_s2,
                 gains.max_accel_m_s2,
             )
-            ebs.autopilot.on_setpoint(
-                OffboardSetpoint(
-                    FRAME_LOCAL_NED,
-                    ACCELERATION_AND_YAW,
-                    np.zeros(3),
-                    np.zeros(3),
-                    yaw_t,
-                    0.0,
-                    ebs.sim_time_s(),
-                    a_ned_m_s2=a_cmd,
-                )
-            )
+            _send_acceleration(ebs, a_cmd, yaw_t)
         else:
             # The law through the safety envelope, as the app's SetpointPath sends it (the keep-out,
             # the speed caps near the receiver, the drift the setpoints do not explain).
@@ -417,20 +429,27 @@ def run_once(
                 hold_cap[1],
             ).command
             prev = cmd
-            body = velocity_body_from_ned(
-                cmd.north_m_s, cmd.east_m_s, cmd.down_m_s, cmd.yaw_rate_deg_s, own.yaw_deg
-            )
-            ebs.autopilot.on_setpoint(
-                OffboardSetpoint(
-                    FRAME_BODY_NED,
-                    VELOCITY_AND_YAW_RATE,
-                    np.zeros(3),
-                    np.array([body.forward_m_s, body.right_m_s, body.down_m_s]),
-                    0.0,
-                    body.yawspeed_deg_s,
-                    ebs.sim_time_s(),
+            if gs.hold_accel is not None:
+                # The app's SetpointPath._send_accel (which flies every envelope answer but a
+                # hold or a retreat this way; this bench never has a stale board).
+                a_cmd = accel_loop.update(cmd.v_ned_m_s, own.v_ned_m_s, ctrl_dt, gs.hold_accel)
+                yaw_sp = own.yaw_deg + cmd.yaw_rate_deg_s / gains.kp_yaw_1_s
+                _send_acceleration(ebs, a_cmd, yaw_sp)
+            else:
+                body = velocity_body_from_ned(
+                    cmd.north_m_s, cmd.east_m_s, cmd.down_m_s, cmd.yaw_rate_deg_s, own.yaw_deg
                 )
-            )
+                ebs.autopilot.on_setpoint(
+                    OffboardSetpoint(
+                        FRAME_BODY_NED,
+                        VELOCITY_AND_YAW_RATE,
+                        np.zeros(3),
+                        np.array([body.forward_m_s, body.right_m_s, body.down_m_s]),
+                        0.0,
+                        body.yawspeed_deg_s,
+                        ebs.sim_time_s(),
+                    )
+                )
         if not offboard:
             offboard = ebs.autopilot.set_mode(ebs.sim_time_s(), Px4Mode.OFFBOARD) == 0
             if not offboard:
@@ -469,6 +488,16 @@ def run_once(
     }
 
 
+def _hold_accel_set(name: str, cfg: AppConfig, overrides: dict[str, float]) -> GainSet:
+    ha = cfg.mission.hold_accel.model_copy(update={"enabled": True, **overrides})
+    return GainSet(
+        name,
+        hold_law_gains(_gains(cfg), ha),
+        cfg.mission.filter.status_velocity_std_m_s,
+        hold_accel=accel_loop_gains(ha),
+    )
+
+
 def candidate_sets(cfg: AppConfig) -> list[GainSet]:
     now = _gains(cfg)
     fused = cfg.mission.filter.status_velocity_std_m_s
@@ -485,6 +514,17 @@ def candidate_sets(cfg: AppConfig) -> list[GainSet]:
         GainSet("config defaults", now, fused),
         GainSet("accel w2.5", now, fused, accel_pid=(6.25, 4.5, 3.0)),
         GainSet("accel w3", now, fused, accel_pid=(9.0, 5.4, 6.0)),
+        # The app's hold on acceleration setpoints (mission.hold_accel, its defaults) and the
+        # neighbours it was chosen from (docs/control.md).
+        _hold_accel_set("hold accel", cfg, {}),
+        # The simulated vehicle's best (oscillated at 0.8-1.5 Hz on PX4 SITL), and neighbours.
+        _hold_accel_set(
+            "hold accel kv6", cfg, {"kp_position_1_s": 2.0, "kv_1_s": 6.0, "ki_1_s2": 6.0}
+        ),
+        _hold_accel_set("hold accel kp1", cfg, {"kp_position_1_s": 1.0}),
+        _hold_accel_set("hold accel kp3", cfg, {"kp_position_1_s": 3.0}),
+        _hold_accel_set("hold accel z1.5", cfg, {"kv_vertical_1_s": 1.5, "ki_vertical_1_s2": 1.5}),
+        replace(_hold_accel_set("hold accel wide", cfg, {}), hold_cap_m_s=(1.0, 0.6)),
         GainSet("jtrim 0.3 s", replace(now, junction_trim_tau_s=0.3), fused),
         GainSet("accel lim 1.5", replace(now, max_accel_m_s2=1.5), fused),
         GainSet("ff lp 0.3 s", replace(now, feedforward_tau_s=0.3), fused),
@@ -526,6 +566,10 @@ def conditions() -> list[Condition]:
     ]
 
 
+def _rms(per_seed_rms: list[float]) -> float:
+    return float(np.sqrt(np.mean(np.square(per_seed_rms))))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=4)
@@ -551,7 +595,7 @@ def main() -> int:
     conds = [c for c in conds if not pick_c or c.name in pick_c]
     print(
         f"{'gain set':<20}{'condition':<34}{'mean cm':>8}{'p95 cm':>8}{'max cm':>8}"
-        f"{'<=1.5cm%':>9}{'lock s':>7}  {'J rms a/l/v cm':>15}{'tilt cm':>8}{'gate %':>7}{'cam %':>6}"
+        f"{'<=1.5cm%':>9}{'lock s':>7}{'h/v rms cm':>12}  {'J rms a/l/v cm':>15}{'tilt cm':>8}{'gate %':>7}{'cam %':>6}"
     )
     for gs in sets:
         for cond in conds:
@@ -568,6 +612,7 @@ def main() -> int:
                 f"{np.mean(col['mean_cm']):8.2f}{np.mean(col['p95_cm']):8.2f}"
                 f"{np.max(col['max_cm']):8.2f}{np.mean(col['within_1p5_pct']):9.0f}"
                 f"{(np.median(lock) if lock else math.nan):7.1f}"
+                f"{_rms(col['h_rms_cm']):6.1f}/{_rms(col['v_rms_cm']):5.1f}"
                 f"  {jr[0]:5.1f}/{jr[1]:4.1f}/{jr[2]:4.1f}"
                 f"{float(np.sqrt(np.mean(np.square(col['j_tilt_cm'])))):8.1f}"
                 f"{np.mean(col['gate_true_pct']):7.1f}{np.mean(col['gate_cam_pct']):6.1f}"

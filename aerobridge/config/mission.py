@@ -224,6 +224,40 @@ class LockGainsConfig(Section):
     )
 
 
+class HoldAccelConfig(Section):
+    """Holding the handoff pose on fresh vision: fly acceleration setpoints instead of velocity
+    ones (``aerobridge/control/accel_loop.py``). The lock law and the safety envelope still
+    shape a velocity (outer gain ``kp_position_1_s``, no ``kv_velocity`` lag compensation, no
+    position integral: there is no PX4 velocity lag to compensate); a PI loop on the velocity
+    relative to the receiver turns it into PX4's acceleration setpoint, which PX4 flies without
+    its EKF-velocity loop. Every other moment (approach, go-round, a stale board, any envelope
+    action but pass/limited) flies velocity setpoints as before."""
+
+    enabled: bool = Field(
+        False, description="Fly the hold on acceleration setpoints (docs/control.md)"
+    )
+    # Chosen on PX4 SITL (docs/control.md "The hold on acceleration setpoints"): an inner
+    # gain of 6 /s, best on the simulated vehicle, oscillated at 0.8-1.5 Hz on PX4 (whose
+    # thrust lags more than the simulator's); 4 /s did not. Vertically half as stiff: the
+    # vertical telemetry is late (0.8 s 10-90 % on SIH).
+    kp_position_1_s: float = Field(
+        1.6, gt=0, le=100, description="Outer loop: velocity per metre of position error"
+    )
+    kv_1_s: float = Field(
+        4.0, gt=0, le=100, description="Inner loop: acceleration per m/s of velocity error"
+    )
+    ki_1_s2: float = Field(
+        4.0, ge=0, le=100, description="Inner loop's integral (drag in wind, thrust errors)"
+    )
+    kv_vertical_1_s: float = Field(3.0, gt=0, le=100, description="Inner loop, vertically")
+    ki_vertical_1_s2: float = Field(3.0, ge=0, le=100, description="Its integral, vertically")
+    max_horizontal_m_s2: float = Field(4.0, gt=0, le=20)
+    max_vertical_m_s2: float = Field(2.0, gt=0, le=20)
+    max_integral_m_s2: float = Field(
+        3.0, gt=0, le=20, description="The integral's part, at most per axis"
+    )
+
+
 class ApproachGainsConfig(Section):
     """Waypoint tracking in offboard (close-in, search, go-round, back-off)."""
 
@@ -566,6 +600,7 @@ class MissionConfig(Section):
     dispense_gate: DispenseGateConfig = Field(default_factory=DispenseGateConfig)
     safety: SafetyConfig = Field(default_factory=SafetyConfig)
     lock_gains: LockGainsConfig = Field(default_factory=LockGainsConfig)
+    hold_accel: HoldAccelConfig = Field(default_factory=HoldAccelConfig)
     approach_gains: ApproachGainsConfig = Field(default_factory=ApproachGainsConfig)
     filter: FilterConfig = Field(default_factory=FilterConfig)
     search: SearchConfig = Field(default_factory=SearchConfig)

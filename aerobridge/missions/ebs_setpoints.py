@@ -17,6 +17,7 @@ import numpy as np
 
 from aerobridge.clock import Clock
 from aerobridge.config import AppConfig
+from aerobridge.control.accel_loop import AccelLoop, AccelLoopGains
 from aerobridge.control.approach import (
     ApproachGeometry,
     bearing_deg,
@@ -45,7 +46,8 @@ from aerobridge.control.safety import (
 from aerobridge.control.wander import RadialWander, WanderParams
 from aerobridge.flight.api import Vehicle
 from aerobridge.flight.convert import velocity_body_from_ned
-from aerobridge.geometry import Vec3
+from aerobridge.flight.types import AccelerationNed
+from aerobridge.geometry import Vec3, wrap_deg
 from aerobridge.missions.ebs_desk import RequestDesk
 from aerobridge.missions.ebs_dispense import slide_geometry
 from aerobridge.missions.ebs_state import OwnState
@@ -119,6 +121,33 @@ def lock_gains(cfg: Any) -> LockGains:
     )
 
 
+def accel_loop_gains(cfg: Any) -> AccelLoopGains:
+    return AccelLoopGains(
+        kv_1_s=cfg.kv_1_s,
+        ki_1_s2=cfg.ki_1_s2,
+        kv_vertical_1_s=cfg.kv_vertical_1_s,
+        ki_vertical_1_s2=cfg.ki_vertical_1_s2,
+        max_horizontal_m_s2=cfg.max_horizontal_m_s2,
+        max_vertical_m_s2=cfg.max_vertical_m_s2,
+        max_integral_m_s2=cfg.max_integral_m_s2,
+    )
+
+
+def hold_law_gains(gains: LockGains, hold_accel: Any) -> LockGains:
+    """The lock gains the hold's outer law uses when it flies acceleration setpoints: its own
+    position gain, and neither the lag compensation nor the position integral (the inner loop
+    has no PX4 velocity lag to make up for, and its own integral takes the drag)."""
+    if not hold_accel.enabled:
+        return gains
+    return replace(
+        gains,
+        kp_position_1_s=hold_accel.kp_position_1_s,
+        kv_velocity=0.0,
+        ki_position_1_s2=0.0,
+        accel_feedforward_s=0.0,
+    )
+
+
 def envelope_caps(
     safety: Any, holding: bool, keepout: KeepoutOverride | None, column_cap: float | None
 ) -> tuple[float | None, float | None]:
@@ -179,6 +208,10 @@ class SetpointPath:
         self.accel_ff = AccelFeedforward()
         self.ff_filter = FeedforwardFilter()
         self.junction_trim = JunctionTrim()
+        # The hold on acceleration setpoints (mission.hold_accel, control/accel_loop.py).
+        self.accel_loop = AccelLoop()
+        self.accel_gains = accel_loop_gains(self.m.hold_accel)
+        self._actuation = "velocity"
         # Held further out than the handoff pose while the hold wanders (control/wander.py).
         w = cfg.mission.safety
         self.wander = RadialWander(
@@ -206,6 +239,7 @@ class SetpointPath:
         self.accel_ff.reset()
         self.ff_filter.reset()
         self.junction_trim.reset()
+        self.accel_loop.reset()
 
     def _column(
         self, keepout: KeepoutOverride | None
@@ -267,14 +301,61 @@ class SetpointPath:
         )
         await self.vehicle.set_velocity_body(body)
         self.last = c
+        self._log_actuation("velocity")
+        self._log_envelope(decision, drift)
+        return decision
+
+    def _log_envelope(self, decision: SafetyDecision, drift: Vec3 | None) -> None:
         if decision.action in ("escape", "keepout", "floor", "retreat", "vertical"):
             # With what it answered: the setpoint and the drift it counted (None: not known).
             self.log.debug(
                 "safety.envelope",
                 action=decision.action,
-                v_ned_m_s=[round(float(x), 3) for x in c.v_ned_m_s],
+                v_ned_m_s=[round(float(x), 3) for x in decision.command.v_ned_m_s],
                 drift_ned_m_s=None if drift is None else [round(float(x), 3) for x in drift],
             )
+
+    def _accel_allowed(self, decision: SafetyDecision, est: ReceiverEstimate | None) -> bool:
+        """Acceleration setpoints only while the board is fresh and the envelope has not failed
+        closed: a stale board (its answer is the retreat), a hold, an abort and every blind
+        moment fly a velocity setpoint, whose zero stops the EBS (a repeated acceleration would
+        keep accelerating). The envelope's other answers (keep-out, escape, height guard,
+        floor) are velocities the inner loop flies like any other: handing them to PX4's
+        velocity loop instead dropped the inner loop's integral and the EBS lurched 0.15 m
+        toward the receiver within 0.5 s, into the column (simulated handoff, seed 1)."""
+        return (
+            self.m.hold_accel.enabled
+            and decision.action not in ("hold", "retreat")
+            and decision.abort_reason is None
+            and est is not None
+            and self.tracker.vision_active
+            and est.vision_age_s <= self.m.safety.vision_stale_s
+        )
+
+    def _log_actuation(self, actuation: str) -> None:
+        if actuation != self._actuation:
+            self._actuation = actuation
+            self.log.info("lock.actuation", actuation=actuation)
+
+    async def _send_accel(
+        self,
+        decision: SafetyDecision,
+        yaw_deg: float,
+        v_own_ned_m_s: Vec3,
+        dt_s: float,
+        drift: Vec3 | None,
+    ) -> SafetyDecision:
+        c = decision.command
+        a = self.accel_loop.update(c.v_ned_m_s, v_own_ned_m_s, dt_s, self.accel_gains)
+        # The law's yaw rate as the heading it would reach in 1/kp_yaw (its own time constant):
+        # the target heading itself when the rate is not saturated.
+        yaw_sp = yaw_deg + c.yaw_rate_deg_s / self.lock_gains.kp_yaw_1_s
+        await self.vehicle.set_acceleration_ned(
+            AccelerationNed(float(a[0]), float(a[1]), float(a[2]), wrap_deg(yaw_sp))
+        )
+        self.last = c
+        self._log_actuation("acceleration")
+        self._log_envelope(decision, drift)
         return decision
 
     async def stop(
@@ -346,6 +427,7 @@ class SetpointPath:
                 ),
             )
         if holding and locking:
+            gains = hold_law_gains(gains, self.m.hold_accel)
             lead = self.accel_ff.update(v_ff, dt_s, gains)
             v_ff = self.ff_filter.update(v_ff, dt_s, gains)
             trim = (
@@ -355,6 +437,7 @@ class SetpointPath:
             self.integrator.reset()
             self.accel_ff.reset()
             self.ff_filter.reset()
+            self.accel_loop.reset()
             trim = None
         centre, radius, cap = self._column(keepout)
         cap, cap_vertical = envelope_caps(self.m.safety, holding and locking, keepout, cap)
@@ -381,7 +464,10 @@ class SetpointPath:
             self._frame_shift_down_m(),
             cap_vertical,
         )
-        await self._send(decision, own.yaw_deg, drift)
+        if holding and locking and self._accel_allowed(decision, est):
+            await self._send_accel(decision, own.yaw_deg, own.v_ned_m_s, dt_s, drift)
+        else:
+            await self._send(decision, own.yaw_deg, drift)
         err = float(np.linalg.norm(np.asarray(p_target_ned_m) - own.p_ned_m))
         yaw_err = (yaw_target_deg - own.yaw_deg + 180.0) % 360.0 - 180.0
         return Tracked(err, yaw_err, decision)
@@ -502,5 +588,6 @@ class SetpointPath:
                 else None,
                 within=within,
                 action=step.decision.action,
+                actuation=self._actuation,
             )
         return LockState(step.error_m, step.yaw_error_deg, within, held), step.decision

@@ -72,6 +72,7 @@ from aerobridge.sim.orchestrate_parts import (
     spoil_inputs,
     stop_process,
     stop_processes,
+    with_scenario_mission,
     world_vehicles,
 )
 from aerobridge.sim.px4_prefly import PreflyError, take_off
@@ -351,6 +352,7 @@ async def run_sim(opts: SimOptions) -> RunResult:
         )
         for section, fields in camera_doc.items():
             ebs_doc.setdefault(section, {}).update(fields)
+        ebs_doc["mission"] = with_scenario_mission(ebs_doc["mission"], sc.ebs_mission)
         AppConfig.model_validate(ebs_doc)
         ebs_cfg, rec_cfg = run_dir / "ebs.yaml", run_dir / "receiver.yaml"
         ebs_cfg.write_text(yaml.safe_dump(ebs_doc, sort_keys=False), encoding="utf-8")

@@ -144,6 +144,14 @@ def app_config_docs(
     return ebs, receiver
 
 
+def with_scenario_mission(
+    mission_doc: dict[str, Any], scenario_mission: dict[str, Any]
+) -> dict[str, Any]:
+    """The EBS app's ``mission:`` section: the scenario's settings (``ebs_mission``, already
+    checked against the schema), under the world's own (its system id)."""
+    return {**scenario_mission, **mission_doc}
+
+
 # --- log tailing ------------------------------------------------------------------------------
 
 

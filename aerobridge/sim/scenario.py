@@ -20,8 +20,11 @@ from pydantic import (
     Field,
     StringConstraints,
     ValidationError,
+    field_validator,
     model_validator,
 )
+
+from aerobridge.config.mission import MissionConfig
 
 if TYPE_CHECKING:
     from aerobridge.sim.camera_errors import CameraErrorSpec
@@ -370,6 +373,19 @@ class Scenario(_Doc):
     inputs: InputsSpec = Field(default_factory=InputsSpec)
     faults: tuple[Fault, ...] = ()
     expect: Expectation = Field(default_factory=Expectation)
+    ebs_mission: dict[str, Any] = Field(
+        default_factory=dict,
+        description="The EBS app's `mission:` settings on top of its defaults, as in its config "
+        "file (e.g. `{hold_accel: {enabled: true}}`); checked against the config schema here",
+    )
+
+    @field_validator("ebs_mission")
+    @classmethod
+    def _a_valid_mission_section(cls, v: dict[str, Any]) -> dict[str, Any]:
+        if "system_id" in v:
+            raise ValueError("the system id is the world's to give")
+        MissionConfig.model_validate(v)
+        return v
 
     def autopilot_params(self) -> dict[str, dict[str, float]]:
         """Fresh parameters per vehicle, on top of the autopilot's defaults: the receiver takes

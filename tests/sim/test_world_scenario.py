@@ -61,6 +61,10 @@ def test_faults_are_discriminated_by_kind() -> None:
         ({"vehicles": {"px4_params": {"ebs": {"com_low_bat_act": 3}}}}, "px4_params.ebs"),
         ({"vehicles": {"px4_params": {"ebs": {"COM_LOW_BAT_ACT": "nan"}}}}, "COM_LOW_BAT_ACT"),
         ({"vehicles": {"px4_params": {"chase": {"COM_LOW_BAT_ACT": 3}}}}, "px4_params.chase"),
+        ({"ebs_mission": {"hold_accel": {"kv_1_s": -1}}}, "ebs_mission.hold_accel.kv_1_s"),
+        ({"ebs_mission": {"hold_accel": {"kv_1_s": "nan"}}}, "ebs_mission.hold_accel.kv_1_s"),
+        ({"ebs_mission": {"nope": 1}}, "ebs_mission.nope"),
+        ({"ebs_mission": {"system_id": 3}}, "system id"),
         (
             {"faults": [{"kind": "battery_drain", "to_percent": 120, "when": {"at_s": 0}}]},
             "to_percent",
@@ -195,3 +199,18 @@ def test_autopilot_params_reach_both_vehicles_and_unknown_ones_are_one_error() -
     unknown = parse_scenario({"vehicles": {"px4_params": {"ebs": {"SIH_WIND_N": 1.0}}}})
     with pytest.raises(SimRunError, match="no parameter SIH_WIND_N"):
         world_vehicles(unknown, origin, free_ports=True)
+
+
+def test_the_scenarios_mission_settings_reach_the_ebs_config() -> None:
+    from aerobridge.config import AppConfig
+    from aerobridge.sim.orchestrate_parts import with_scenario_mission
+
+    sc = parse_scenario({"ebs_mission": {"hold_accel": {"enabled": True, "kv_1_s": 3.5}}})
+    doc = {
+        "version": 1,
+        "role": "ebs",
+        "mission": with_scenario_mission({"system_id": 2}, sc.ebs_mission),
+    }
+    m = AppConfig.model_validate(doc).mission
+    assert m.hold_accel.enabled and m.hold_accel.kv_1_s == 3.5 and m.system_id == 2
+    assert not AppConfig.model_validate({"version": 1, "role": "ebs"}).mission.hold_accel.enabled
