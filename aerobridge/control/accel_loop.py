@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from aerobridge.control.lock import saturate_ned
 from aerobridge.geometry import Vec3
 
 
@@ -37,12 +38,7 @@ class AccelLoopGains:
 
 
 def _saturate(a: np.ndarray, gains: AccelLoopGains) -> np.ndarray:
-    out = a.copy()
-    h = math.hypot(float(out[0]), float(out[1]))
-    if h > gains.max_horizontal_m_s2:
-        out[0:2] *= gains.max_horizontal_m_s2 / h
-    out[2] = max(-gains.max_vertical_m_s2, min(gains.max_vertical_m_s2, float(out[2])))
-    return out
+    return saturate_ned(a, gains.max_horizontal_m_s2, gains.max_vertical_m_s2)
 
 
 class AccelLoop:

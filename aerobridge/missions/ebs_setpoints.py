@@ -122,15 +122,8 @@ def lock_gains(cfg: Any) -> LockGains:
 
 
 def accel_loop_gains(cfg: Any) -> AccelLoopGains:
-    return AccelLoopGains(
-        kv_1_s=cfg.kv_1_s,
-        ki_1_s2=cfg.ki_1_s2,
-        kv_vertical_1_s=cfg.kv_vertical_1_s,
-        ki_vertical_1_s2=cfg.ki_vertical_1_s2,
-        max_horizontal_m_s2=cfg.max_horizontal_m_s2,
-        max_vertical_m_s2=cfg.max_vertical_m_s2,
-        max_integral_m_s2=cfg.max_integral_m_s2,
-    )
+    """``mission.hold_accel``'s loop gains (its fields of the same names)."""
+    return AccelLoopGains(**{f: getattr(cfg, f) for f in AccelLoopGains.__dataclass_fields__})
 
 
 def hold_law_gains(gains: LockGains, hold_accel: Any) -> LockGains:

@@ -98,8 +98,8 @@ class DynamicsInput:
     closes on truth + ``v_est_error_ned_m_s`` (the estimator's error; None: none).
 
     An axis whose velocity is NaN has no velocity loop, as in PX4's ``PositionControl`` (a NaN
-    setpoint has no influence, and its velocity error is set to zero, so the integrator
-    keeps its value and comes back with the next velocity setpoint); ``a_ff_ned_m_s2`` is added to the
+    setpoint has no influence, and its velocity error is set to zero, so the integrator keeps
+    its value and comes back with the next velocity setpoint); ``a_ff_ned_m_s2`` is added to the
     acceleration setpoint on every axis (PX4's acceleration feed-forward, an offboard
     acceleration setpoint). Velocity NaN plus an acceleration is PX4's acceleration-only
     offboard: the estimator's velocity error then moves nothing, its attitude error still does

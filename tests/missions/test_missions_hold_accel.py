@@ -23,6 +23,7 @@ def record_setpoints(
     """Every offboard setpoint the EBS sends, with the phase it was sent in; ``on_accel`` is
     called with the count after each acceleration."""
     sent: list[tuple[float, str, Any]] = []
+    accels = [0]
     v = world.ebs_vehicle
     accel, body = v.set_acceleration_ned, v.set_velocity_body
 
@@ -33,8 +34,9 @@ def record_setpoints(
     async def spy_accel(sp: AccelerationNed) -> None:
         sent.append((world.clock.now(), phase(), sp))
         await accel(sp)
+        accels[0] += 1
         if on_accel is not None:
-            on_accel(sum(isinstance(x, AccelerationNed) for _, _, x in sent))
+            on_accel(accels[0])
 
     async def spy_body(sp: VelocityBody) -> None:
         sent.append((world.clock.now(), phase(), sp))
